@@ -1,0 +1,113 @@
+"""The planner interface every solver implements, and the result every solver returns.
+
+Modelled on dimod's one-sampler-interface: every planner is called the same way and reports its
+timing under the same keys, so the benchmark treats them alike. Planners *never* score a tour:
+the benchmark and the env re-score every tour with :func:`agri_gym.score_tour`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+from agri_gym.field import Field
+
+__all__ = ["PlanResult", "Planner", "Stopwatch", "check_seed", "check_time_limit"]
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """What a planner returns.
+
+    Attributes:
+        tour: the planned visiting order of target cells (row-major indices), start first. An
+            empty tour means the planner found no feasible tour (``info["feasible"]`` is False).
+        wall_time_s: end-to-end time of ``plan()``, model building and decoding included.
+        solver_time_s: time spent in the solver's core search only (the paper's "calculation
+            time" for a cloud solver is its reported execution time).
+        planner: the registry name of the planner that produced it.
+        info: planner-specific details (``feasible``, ``repaired``, ``params``, ...). Every planner
+            sets ``info["feasible"]``.
+    """
+
+    tour: tuple[int, ...]
+    wall_time_s: float
+    solver_time_s: float
+    planner: str
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """Anything with a ``name`` and a ``plan`` method is a planner."""
+
+    name: str
+
+    def plan(
+        self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
+    ) -> PlanResult:
+        """Plan a tour of ``field``.
+
+        Args:
+            field: the field to cover.
+            seed: the only source of randomness; the same seed gives the same tour (for
+                planners whose search is bounded by work, not wall-clock time).
+            time_limit_s: a wall-clock budget for the search, honoured to within 10%; ``None``
+                uses the planner's own default.
+        """
+        ...
+
+
+def check_seed(seed: object) -> int | None:
+    """Validate a seed: None or a non-negative int."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be None or a non-negative int, got {seed!r}")
+    return int(seed)
+
+
+def check_time_limit(time_limit_s: object, default: float | None) -> float | None:
+    """Validate a time limit: None (use ``default``) or a positive finite number of seconds."""
+    if time_limit_s is None:
+        return default
+    if isinstance(time_limit_s, bool) or not isinstance(time_limit_s, (int, float)):
+        raise ValueError(f"time_limit_s must be a positive number of seconds, got {time_limit_s!r}")
+    value = float(time_limit_s)
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"time_limit_s must be a positive number of seconds, got {time_limit_s!r}")
+    return value
+
+
+class Stopwatch:
+    """Measures wall and solver time the same way for every planner.
+
+    Usage::
+
+        watch = Stopwatch()
+        with watch.solver():
+            ...  # the core search only
+        PlanResult(tour, watch.wall_s, watch.solver_s, ...)
+    """
+
+    def __init__(self) -> None:
+        self._start = time.perf_counter()
+        self.solver_s = 0.0
+
+    @contextmanager
+    def solver(self) -> Iterator[None]:
+        """Count the time spent inside the block as solver time."""
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.solver_s += time.perf_counter() - t0
+
+    @property
+    def wall_s(self) -> float:
+        """Seconds since the stopwatch was made."""
+        return time.perf_counter() - self._start
