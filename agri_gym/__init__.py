@@ -58,7 +58,9 @@ def make_random_env(
         max_cols=canvas[1],
         irregular_probability=irregular_probability,
     )
-    first = random_field(__import__("numpy").random.default_rng(0), max_rows=canvas[0], max_cols=canvas[1])
+    first = random_field(
+        __import__("numpy").random.default_rng(0), max_rows=canvas[0], max_cols=canvas[1]
+    )
     return AgriSprayEnv(first, canvas=canvas, field_generator=generator, **kwargs)
 
 

@@ -77,7 +77,7 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human", "ansi"], "render_fps": 4}
+    metadata = {"render_modes": ["rgb_array", "human", "ansi"], "render_fps": 4}  # noqa: RUF012
 
     def __init__(
         self,
@@ -118,8 +118,10 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
             )
         if max_episode_steps is None:
             max_episode_steps = 4 * canvas_h * canvas_w
-        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or (
-            max_episode_steps <= 0
+        if (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, int)
+            or (max_episode_steps <= 0)
         ):
             raise ValueError(f"max_episode_steps must be a positive int, got {max_episode_steps!r}")
         if invalid_action_penalty_s is not None:
@@ -176,11 +178,25 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
         start_pos = int(fld.target_position[fld.start])
         self._uncovered = np.ones(fld.n_targets, dtype=bool)
         self._uncovered[start_pos] = False
+        self._n_uncovered = fld.n_targets - 1
         self._current_pos = start_pos
         self._tour = [fld.start]
         self._flight_time = 0.0
         self._steps = 0
         self._invalid = 0
+        # The observation is kept up to date in place (cheaper than rebuilding it every step).
+        obs = self._base_obs.copy()
+        obs[0, self._target_canvas] = 1.0
+        obs[0, self._target_canvas[start_pos]] = 0.0
+        obs[1, self._target_canvas[start_pos]] = 1.0
+        obs[2, self._target_canvas[start_pos]] = 1.0
+        self._obs_buf = obs
+        self._update_leg_channel()
+
+    def _update_leg_channel(self) -> None:
+        self._obs_buf[5, self._target_canvas] = (
+            self._times[self._current_pos] * self._uncovered / self._max_leg
+        )
 
     # ------------------------------------------------------------------------------ gym API
     def reset(
@@ -203,13 +219,20 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
             reward = -float(self._times[self._current_pos, pos])
             self._flight_time -= reward
             self._uncovered[pos] = False
+            self._n_uncovered -= 1
+            obs = self._obs_buf
+            obs[2, self._target_canvas[self._current_pos]] = 0.0
+            obs[0, a] = 0.0
+            obs[1, a] = 1.0
+            obs[2, a] = 1.0
             self._current_pos = pos
+            self._update_leg_channel()
             self._tour.append(int(self.field.targets[pos]))
         else:
             reward = -self.invalid_action_penalty_s
             self._invalid += 1
         self._steps += 1
-        terminated = not self._uncovered.any()
+        terminated = self._n_uncovered == 0
         truncated = not terminated and self._steps >= self.max_episode_steps
         if self.render_mode == "human":
             self.render()
@@ -217,24 +240,18 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
 
     def action_masks(self) -> np.ndarray:
         """Boolean mask over the action space: the targets not yet covered."""
-        mask = np.zeros(self.action_space.n, dtype=bool)
+        mask = np.zeros(self._target_pos_of_canvas.size, dtype=np.bool_)
         mask[self._target_canvas[self._uncovered]] = True
         return mask
 
     def _obs(self) -> np.ndarray:
-        obs = self._base_obs.copy()
-        uncovered_canvas = self._target_canvas[self._uncovered]
-        obs[0, uncovered_canvas] = 1.0
-        obs[1, self._target_canvas[~self._uncovered]] = 1.0
-        obs[2, self._target_canvas[self._current_pos]] = 1.0
-        obs[5, uncovered_canvas] = self._times[self._current_pos, self._uncovered] / self._max_leg
-        return obs.reshape(self.observation_space.shape)
+        return self._obs_buf.reshape(self.observation_space.shape).copy()
 
     def _info(self) -> dict[str, Any]:
         return {
             "action_mask": self.action_masks(),
             "flight_time_s": self._flight_time,
-            "coverage": 1.0 - float(self._uncovered.sum()) / self.field.n_targets,
+            "coverage": 1.0 - self._n_uncovered / self.field.n_targets,
             "tour": tuple(self._tour),
             "invalid_actions": self._invalid,
             "field": self.field,
@@ -248,7 +265,9 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
     def cell_to_action(self, cell: int) -> int:
         """The action that flies to a field cell (row-major index)."""
         if not 0 <= int(cell) < self.field.n_cells:
-            raise ValueError(f"cell {cell} is outside the {self.field.rows}x{self.field.cols} field")
+            raise ValueError(
+                f"cell {cell} is outside the {self.field.rows}x{self.field.cols} field"
+            )
         return int(self._canvas_of_cell[int(cell)])
 
     def action_to_cell(self, action: int) -> int:

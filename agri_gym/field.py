@@ -44,7 +44,12 @@ class CellKind(enum.IntEnum):
     NOFLY = 2
 
 
-_ASCII_TO_KIND = {".": CellKind.TARGET, "S": CellKind.TARGET, "-": CellKind.FREE, "#": CellKind.NOFLY}
+_ASCII_TO_KIND = {
+    ".": CellKind.TARGET,
+    "S": CellKind.TARGET,
+    "-": CellKind.FREE,
+    "#": CellKind.NOFLY,
+}
 _KIND_TO_ASCII = {CellKind.TARGET: ".", CellKind.FREE: "-", CellKind.NOFLY: "#"}
 
 
@@ -217,7 +222,9 @@ class Field:
 
     def with_drone(self, drone: DroneSpec) -> Field:
         """The same field flown by another drone."""
-        return Field(self.rows, self.cols, self.kinds, self.start, self.cell_width_m, drone, self.name)
+        return Field(
+            self.rows, self.cols, self.kinds, self.start, self.cell_width_m, drone, self.name
+        )
 
     # --------------------------------------------------------------------------- properties
     @property
@@ -282,7 +289,9 @@ class Field:
         pa, pb = self._pos(a), self._pos(b)
         if pa < 0 or pb < 0:
             raise ValueError(f"leg_waypoints_m: cells {a} and {b} must both be targets")
-        return [(x * self.cell_width_m, y * self.cell_width_m) for x, y in self._geometry.path(pa, pb)]
+        return [
+            (x * self.cell_width_m, y * self.cell_width_m) for x, y in self._geometry.path(pa, pb)
+        ]
 
     @property
     def has_obstacles(self) -> bool:
@@ -293,7 +302,9 @@ class Field:
         """The field drawn with the characters :meth:`from_ascii` reads."""
         chars = [_KIND_TO_ASCII[k] for k in self.kinds]
         chars[self.start] = "S"
-        return "\n".join("".join(chars[r * self.cols : (r + 1) * self.cols]) for r in range(self.rows))
+        return "\n".join(
+            "".join(chars[r * self.cols : (r + 1) * self.cols]) for r in range(self.rows)
+        )
 
     def __repr__(self) -> str:
         label = f" {self.name!r}" if self.name else ""

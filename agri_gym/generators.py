@@ -58,7 +58,7 @@ def random_irregular_field(
         kinds = np.full((rows, cols), CellKind.TARGET, dtype=np.int8)
         n_cells = rows * cols
         # obstacles grown as small blobs (a tree line, a pylon, a shed)
-        n_nofly = int(round(nofly_fraction * n_cells))
+        n_nofly = round(nofly_fraction * n_cells)
         while n_nofly > 0:
             r, c = int(rng.integers(rows)), int(rng.integers(cols))
             length = int(rng.integers(1, 4))
@@ -69,7 +69,7 @@ def random_irregular_field(
                     kinds[rr, cc] = CellKind.NOFLY
                     n_nofly -= 1
         # a free track: part of a row or column that is flown over but not sprayed
-        n_free = int(round(free_fraction * n_cells))
+        n_free = round(free_fraction * n_cells)
         if n_free:
             if rng.integers(2):
                 r = int(rng.integers(rows))
@@ -120,10 +120,7 @@ def random_field(
     cols = int(rng.integers(min_size, max_cols + 1))
     if rng.random() < irregular_probability:
         return random_irregular_field(rng, rows, cols)
-    if rng.random() < 0.5:
-        start = (0, 0)
-    else:
-        start = (int(rng.integers(rows)), int(rng.integers(cols)))
+    start = (0, 0) if rng.random() < 0.5 else (int(rng.integers(rows)), int(rng.integers(cols)))
     return Field.rectangle(rows, cols, start=start)
 
 

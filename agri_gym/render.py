@@ -5,6 +5,7 @@ Matplotlib is imported only by :class:`HumanWindow` and :func:`plot_tour`.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -51,13 +52,16 @@ def rgb_array(field: Field, tour: Sequence[int], cell_px: int = CELL_PX) -> np.n
     img[:, ::cell_px] = 255
     scale = cell_px / field.cell_width_m
     targets = [c for c in tour if 0 <= c < field.n_cells and field.target_position[c] >= 0]
-    for a, b in zip(targets[:-1], targets[1:]):
+    for a, b in itertools.pairwise(targets):
         pts = field.leg_waypoints_m(a, b)
-        for p, q in zip(pts[:-1], pts[1:]):
+        for p, q in itertools.pairwise(pts):
             _draw_line(img, (p[0] * scale, p[1] * scale), (q[0] * scale, q[1] * scale))
-    r, c = divmod(field.start, field.cols)
-    q = cell_px // 4
-    img[r * cell_px + q : (r + 1) * cell_px - q, c * cell_px + q : (c + 1) * cell_px - q] = _START
+    start_r, start_c = divmod(field.start, field.cols)
+    inset = cell_px // 4
+    img[
+        start_r * cell_px + inset : (start_r + 1) * cell_px - inset,
+        start_c * cell_px + inset : (start_c + 1) * cell_px - inset,
+    ] = _START
     return img
 
 
@@ -115,7 +119,7 @@ def plot_tour(
         colours[grid == kind] = np.array(colour) / 255.0
     ax.imshow(colours, extent=(0, field.cols * w, field.rows * w, 0))
     targets = [c for c in tour if 0 <= c < field.n_cells and field.target_position[c] >= 0]
-    for a, b in zip(targets[:-1], targets[1:]):
+    for a, b in itertools.pairwise(targets):
         pts = np.array(field.leg_waypoints_m(a, b))
         ax.plot(pts[:, 0], pts[:, 1], color="tab:red", lw=1.5)
     sx, sy = field.centre_m(field.start)

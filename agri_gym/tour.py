@@ -8,6 +8,7 @@ comparable apples to apples.
 
 from __future__ import annotations
 
+import itertools
 import math
 import weakref
 from collections.abc import Sequence
@@ -63,7 +64,9 @@ def leg_time_s(field: Field, a: int, b: int) -> float:
 def as_tour(tour: object) -> tuple[int, ...]:
     """Normalise a tour to a tuple of ints; ``ValueError`` if it is not a 1-D integer sequence."""
     if isinstance(tour, (str, bytes)) or not isinstance(tour, (Sequence, np.ndarray)):
-        raise ValueError(f"a tour must be a sequence of cell indices (ints), got {type(tour).__name__}")
+        raise ValueError(
+            f"a tour must be a sequence of cell indices (ints), got {type(tour).__name__}"
+        )
     if isinstance(tour, np.ndarray):
         if tour.ndim != 1 or not (tour.size == 0 or np.issubdtype(tour.dtype, np.integer)):
             raise ValueError(
@@ -132,15 +135,19 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
     elif cells[0] != field.start:
         problems.append(f"tour starts at cell {cells[0]}, not at the start cell {field.start}")
     if out_of_range:
-        problems.append(f"cells outside the {field.rows}x{field.cols} field: {_cells(out_of_range)}")
+        problems.append(
+            f"cells outside the {field.rows}x{field.cols} field: {_cells(out_of_range)}"
+        )
     if nofly:
         problems.append(f"no-fly cells: {_cells(nofly)}")
     if free:
         problems.append(f"free cells (not spray targets): {_cells(free)}")
 
     target_cells = np.array([c for c in in_range if pos[c] >= 0], dtype=np.int64)
-    counts = np.bincount(pos[target_cells], minlength=field.n_targets) if target_cells.size else (
-        np.zeros(field.n_targets, dtype=np.int64)
+    counts = (
+        np.bincount(pos[target_cells], minlength=field.n_targets)
+        if target_cells.size
+        else (np.zeros(field.n_targets, dtype=np.int64))
     )
     repeated = [int(field.targets[k]) for k in np.flatnonzero(counts > 1)]
     missing = [int(field.targets[k]) for k in np.flatnonzero(counts == 0)]
@@ -151,7 +158,7 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
 
     if len(cells) >= 2:
         if out_of_range or nofly or free:
-            legs = np.array([leg_time_s(field, a, b) for a, b in zip(cells[:-1], cells[1:])])
+            legs = np.array([leg_time_s(field, a, b) for a, b in itertools.pairwise(cells)])
         else:
             idx = pos[np.asarray(cells, dtype=np.int64)]
             legs = travel_time_matrix(field)[idx[:-1], idx[1:]]

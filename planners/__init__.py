@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from planners.base import PlanResult, Planner, Stopwatch
+from planners.base import Planner, PlanResult, Stopwatch
 
 __all__ = ["PlanResult", "Planner", "Stopwatch", "available", "engine_client", "make"]
 

@@ -1,0 +1,33 @@
+"""Shared fixtures: tiny hand-built fields with hand-computed flight times (jumanji style)."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from agri_gym import Field
+
+# Keep hypothesis quick and reproducible in CI.
+from hypothesis import settings
+
+settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True)
+settings.register_profile("dev", max_examples=60, deadline=None)
+settings.load_profile("ci" if os.environ.get("CI") else "dev")
+
+#: 3x3 with a no-fly centre. Targets 0,1,2,3,5,6,7,8 (8 of them), start 0.
+RING_ART = """
+S..
+.#.
+...
+"""
+
+
+@pytest.fixture
+def ring_field() -> Field:
+    return Field.from_ascii(RING_ART, name="ring-3x3")
+
+
+@pytest.fixture
+def field_6x6() -> Field:
+    return Field.rectangle(6, 6)
