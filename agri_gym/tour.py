@@ -72,7 +72,7 @@ def as_tour(tour: object) -> tuple[int, ...]:
             raise ValueError(
                 f"a tour array must be 1-D of integers, got shape {tour.shape} dtype {tour.dtype}"
             )
-        return tuple(int(v) for v in tour)
+        return tuple(tour.tolist())
     out = []
     for k, v in enumerate(tour):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
@@ -123,45 +123,46 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
     cells = as_tour(tour)
     n = field.n_cells
     pos = field.target_position
-    kinds = field.kinds
+    arr = np.fromiter(cells, dtype=np.int64, count=len(cells))
     problems: list[str] = []
 
-    out_of_range = [c for c in cells if not 0 <= c < n]
-    in_range = [c for c in cells if 0 <= c < n]
-    nofly = [c for c in in_range if kinds[c] is CellKind.NOFLY]
-    free = [c for c in in_range if kinds[c] is CellKind.FREE]
+    in_range_mask = (arr >= 0) & (arr < n)
+    in_range = arr[in_range_mask]
+    kinds = np.asarray(field.kind_grid).ravel()[in_range]
+    target_cells = in_range[kinds == CellKind.TARGET]
+    all_targets = target_cells.size == arr.size
     if not cells:
         problems.append("empty tour")
     elif cells[0] != field.start:
         problems.append(f"tour starts at cell {cells[0]}, not at the start cell {field.start}")
-    if out_of_range:
-        problems.append(
-            f"cells outside the {field.rows}x{field.cols} field: {_cells(out_of_range)}"
-        )
-    if nofly:
-        problems.append(f"no-fly cells: {_cells(nofly)}")
-    if free:
-        problems.append(f"free cells (not spray targets): {_cells(free)}")
+    if not all_targets:
+        out_of_range = arr[~in_range_mask].tolist()
+        nofly = in_range[kinds == CellKind.NOFLY].tolist()
+        free = in_range[kinds == CellKind.FREE].tolist()
+        if out_of_range:
+            problems.append(
+                f"cells outside the {field.rows}x{field.cols} field: {_cells(out_of_range)}"
+            )
+        if nofly:
+            problems.append(f"no-fly cells: {_cells(nofly)}")
+        if free:
+            problems.append(f"free cells (not spray targets): {_cells(free)}")
 
-    target_cells = np.array([c for c in in_range if pos[c] >= 0], dtype=np.int64)
-    counts = (
-        np.bincount(pos[target_cells], minlength=field.n_targets)
-        if target_cells.size
-        else (np.zeros(field.n_targets, dtype=np.int64))
-    )
-    repeated = [int(field.targets[k]) for k in np.flatnonzero(counts > 1)]
-    missing = [int(field.targets[k]) for k in np.flatnonzero(counts == 0)]
-    if repeated:
-        problems.append(f"targets visited more than once: {_cells(repeated)}")
-    if missing:
-        problems.append(f"targets never visited: {_cells(missing)}")
+    counts = np.bincount(pos[target_cells], minlength=field.n_targets)
+    if target_cells.size != field.n_targets or counts.max(initial=0) > 1 or counts.min() == 0:
+        repeated = field.targets[counts > 1].tolist()
+        missing = field.targets[counts == 0].tolist()
+        if repeated:
+            problems.append(f"targets visited more than once: {_cells(repeated)}")
+        if missing:
+            problems.append(f"targets never visited: {_cells(missing)}")
 
     if len(cells) >= 2:
-        if out_of_range or nofly or free:
-            legs = np.array([leg_time_s(field, a, b) for a, b in itertools.pairwise(cells)])
-        else:
-            idx = pos[np.asarray(cells, dtype=np.int64)]
+        if all_targets:
+            idx = pos[arr]
             legs = travel_time_matrix(field)[idx[:-1], idx[1:]]
+        else:
+            legs = np.array([leg_time_s(field, a, b) for a, b in itertools.pairwise(cells)])
         flight_time = float(legs.sum())
     else:
         legs = np.zeros(0)
@@ -172,7 +173,7 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         distance_m=flight_time * field.drone.speed_mps,
         coverage=float(np.count_nonzero(counts)) / field.n_targets,
         n_targets=field.n_targets,
-        leg_times_s=tuple(float(v) for v in legs),
+        leg_times_s=tuple(legs.tolist()),
         problems=tuple(problems),
         tour=cells,
     )
