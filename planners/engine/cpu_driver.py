@@ -1,0 +1,287 @@
+"""Runs the numba kernels of :mod:`planners.engine.cpu` for :func:`planners.engine.anneal`."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from planners.engine.anneal import (
+    EngineResult,
+    _Packed,
+    deadline_loop,
+    dense_tables,
+    finish,
+    ladder_from_deltas,
+    random_states,
+)
+from planners.engine.problem import QuboProblem, build_problem
+
+__all__ = ["run_cpu", "warmup"]
+
+_WARM: set[str] = set()
+
+
+def warmup(mode: str = "all") -> float:
+    """Load (or compile, the first time on a machine) the numba kernels; returns seconds.
+
+    ``mode``: ``"dense"`` (permutation-only problems), ``"field"`` (everything else) or
+    ``"all"``. A first compile takes tens of seconds (35-70 s measured on the shared 2-core dev
+    box); numba caches the machine code next to the module, so later processes only load it
+    (about 1 s).
+    """
+    t0 = time.perf_counter()
+    want = {"dense", "field"} if mode == "all" else {mode}
+    todo = want - _WARM
+    if todo:
+        from planners.engine.anneal import anneal
+
+        _WARM.update(todo)
+        grid = np.arange(9).reshape(3, 3)
+        perm_groups = [*grid.tolist(), *grid.T.tolist()]
+        if "dense" in todo:
+            dense = build_problem(9, quadratic=([0, 4], [4, 8], [1.0, 2.0]), one_hot=perm_groups)
+            anneal(dense, num_sweeps=2, num_replicas=2, device="cpu")
+        if "field" in todo:
+            mixed = build_problem(
+                12,
+                linear={11: 1.0},
+                quadratic=([0, 4, 9], [4, 8, 11], [1.0, 2.0, -1.0]),
+                one_hot=[*perm_groups, [9, 10]],
+            )
+            anneal(mixed, num_sweeps=2, num_replicas=2, device="cpu")
+    return time.perf_counter() - t0
+
+
+def run_cpu(
+    problem: QuboProblem,
+    packed: _Packed,
+    settings: dict[str, Any],
+    beta_range: tuple[float, float] | None,
+) -> EngineResult:
+    """Parallel tempering on the numba kernels (dense row-pair mode when it applies)."""
+    from planners.engine import cpu
+
+    setup_s = float(settings.pop("setup_s", 0.0))
+    p0 = time.perf_counter()
+    tables = dense_tables(problem, packed) if settings.get("mode", "auto") != "field" else None
+    prep_s = time.perf_counter() - p0
+    if tables is None:
+        setup_s += warmup("field")  # a dense-looking problem whose tables were too big
+
+    t0 = time.perf_counter()
+    n_rep = int(settings["num_replicas"])
+    nt = int(settings["num_temps"])
+    rng = np.random.default_rng(int(settings["seed"]))
+    x, perm, hot = random_states(problem, packed, n_rep, rng)
+    seeds = rng.integers(0, 2**63 - 1, size=n_rep + 2, dtype=np.int64).astype(np.uint64)
+    rep_rng = seeds[:n_rep].copy()
+    ex_rng = seeds[n_rep : n_rep + 1].copy()
+    cal_rng = seeds[n_rep + 1 :].copy()
+    f, e = cpu.compute_fields(
+        x, problem.h, problem.indptr, problem.indices, problem.data, problem.const
+    )
+    m_buf = max(packed.max_m, 2)
+    mark = np.full((n_rep, max(packed.n_rows, 1)), -1, dtype=np.int64)
+    bufs = [np.zeros((n_rep, m_buf), dtype=np.int64) for _ in range(4)]
+    p_swap, p_rev = (float(v) for v in settings["move_mix"])
+    max_seg = int(settings["max_segment"])
+    mode = "dense" if tables is not None else "field"
+    blocks = (packed.bm, packed.boff, packed.bgoff, packed.grid, packed.rcptr, packed.rcind)
+    if tables is not None:
+        static: tuple[Any, ...] = (
+            *blocks,
+            tables.hg,
+            tables.rgoff,
+            tables.rm,
+            tables.dd,
+            tables.doff,
+            tables.ds,
+            tables.soff,
+            tables.has_self,
+            p_swap,
+            p_rev,
+            max_seg,
+        )
+    else:
+        static = (
+            problem.indptr,
+            problem.indices,
+            problem.data,
+            packed.free,
+            packed.gptr,
+            packed.gvars,
+            *blocks,
+            p_swap,
+            p_rev,
+            max_seg,
+        )
+
+    spr = int(settings["sweeps_per_round"])
+
+    def run_rounds_on(
+        rep: slice,
+        ladder_: np.ndarray,
+        order_: np.ndarray,
+        beta_: np.ndarray,
+        best: tuple[np.ndarray, np.ndarray, np.ndarray],
+        k: int,
+        chunk: int,
+        round0: int = 0,
+    ) -> None:
+        be, bx, bc = best
+        if tables is not None:
+            cpu.run_chunk_dense(
+                k,
+                round0,
+                spr,
+                chunk,
+                x[rep],
+                e[rep],
+                perm[rep],
+                rep_rng[rep],
+                ex_rng,
+                beta_,
+                ladder_,
+                order_,
+                be,
+                bx,
+                bc,
+                mark[rep],
+                bufs[0][rep],
+                bufs[1][rep],
+                bufs[2][rep],
+                *static,
+            )
+        else:
+            cpu.run_chunk(
+                k,
+                round0,
+                spr,
+                chunk,
+                x[rep],
+                f[rep],
+                e[rep],
+                perm[rep],
+                hot[rep],
+                rep_rng[rep],
+                ex_rng,
+                beta_,
+                ladder_,
+                order_,
+                be,
+                bx,
+                bc,
+                mark[rep],
+                *(b[rep] for b in bufs),
+                *static,
+            )
+
+    def sample(walk: bool, n_samples: int) -> np.ndarray:
+        one = slice(0, 1)
+        if tables is not None:
+            return np.asarray(
+                cpu.sample_deltas_dense(
+                    n_samples,
+                    walk,
+                    x[one].copy(),
+                    e[one].copy(),
+                    perm[one].copy(),
+                    cal_rng,
+                    mark[one],
+                    bufs[0][one],
+                    bufs[1][one],
+                    bufs[2][one],
+                    *static,
+                )
+            )
+        return np.asarray(
+            cpu.sample_deltas(
+                n_samples,
+                walk,
+                x[one].copy(),
+                f[one].copy(),
+                perm[one].copy(),
+                hot[one].copy(),
+                cal_rng,
+                mark[one],
+                *(b[one] for b in bufs),
+                *static,
+            )
+        )
+
+    if beta_range is None:
+        n_samples = int(min(4000, max(200, 20 * packed.moves_per_sweep)))
+
+        def descend(beta: float) -> None:
+            # Replica 0 descends (nearly greedily) to a local minimum; it starts from there.
+            one = slice(0, 1)
+            best = (e[one].copy(), x[one].copy(), np.zeros(1, dtype=np.int64))
+            n_rounds = max(1, -(-max(10, min(50, 20_000 // packed.moves_per_sweep)) // spr))
+            run_rounds_on(
+                one,
+                np.asarray([beta]),
+                np.zeros((1, 1), dtype=np.int64),
+                np.asarray([beta]),
+                best,
+                n_rounds,
+                0,
+            )
+
+        deltas = calibrate(sample, descend, n_samples)
+    else:
+        deltas = np.zeros(0)
+    ladder = ladder_from_deltas(deltas, nt, beta_range)
+    order = np.arange(n_rep, dtype=np.int64).reshape(n_rep // nt, nt)
+    beta_of = np.empty(n_rep, dtype=np.float64)
+    beta_of[order] = ladder[None, :]
+    best_e = e.copy()
+    best_x = x.copy()
+    best_chunk = np.full(n_rep, -1, dtype=np.int64)
+
+    def run_rounds(k: int, chunk_id: int, round0: int) -> None:
+        run_rounds_on(
+            slice(0, n_rep),
+            ladder,
+            order,
+            beta_of,
+            (best_e, best_x, best_chunk),
+            k,
+            chunk_id,
+            round0,
+        )
+
+    init_s = time.perf_counter() - t0
+    rounds, chunk_end = deadline_loop(
+        run_rounds, settings["time_limit_s"], settings["num_sweeps"], spr, t0
+    )
+    search_s = time.perf_counter() - t0
+    ends = np.asarray([init_s, *chunk_end])
+    found_s = ends[best_chunk + 1]
+    params = {
+        **settings,
+        "mode": mode,
+        "beta_range": [float(ladder[0]), float(ladder[-1])],
+        "tables_s": prep_s,
+    }
+    return finish(
+        problem, best_x, found_s, rounds * spr, search_s, setup_s, "cpu", params, tracked=best_e
+    )
+
+
+def calibrate(sample: Any, descend: Any, n_samples: int) -> np.ndarray:
+    """Energy changes that set the temperature ladder: uphill moves out of a local minimum.
+
+    Random states have far larger energy changes than the states the search cares about, so
+    the scale of random moves only sets a (very cold) descent temperature; the ladder is then
+    fitted to the uphill moves around the local minimum that descent reaches.
+    """
+    rand = np.abs(sample(True, n_samples))
+    rand = rand[np.isfinite(rand)]
+    scale = float(np.median(rand[rand > 0])) if np.any(rand > 0) else 1.0
+    descend(50.0 * np.log(2.0) / scale)
+    local = sample(False, n_samples)
+    local = local[np.isfinite(local)]
+    up = local[local > 1e-9 * scale]
+    return up if up.size >= 10 else rand

@@ -1,0 +1,450 @@
+"""The paper's genetic-algorithm baseline, on pygad, with permutation-aware operators.
+
+Encoding: a chromosome is a permutation of the ``n - 1`` non-start targets (gene ``g`` stands
+for the ``g``-th non-start entry of ``field.targets``); the start is fixed in front and never
+moves. Fitness is ``(1 / T) ** fitness_power`` with ``T`` the open tour's flight time summed
+from :func:`agri_gym.travel_time_matrix` legs, evaluated for the whole population in one numpy
+call (pygad's ``fitness_batch_size``).
+
+The paper's settings are the defaults: population 512 (``sol_per_pop``), 10 parents mating
+(``num_parents_mating``), mutation probability 0.2, 1000 generations, and pygad's own defaults
+for what the paper does not say (elitism 1). The paper also lists an "adjusted power
+coefficient" of 1.0, which has no pygad counterpart. We read it as the exponent applied to the
+fitness, ``fitness = (1 / T) ** p``: with steady-state selection only the fitness *order*
+matters, so ``p = 1.0`` is exactly plain ``1 / T``; the parameter is kept (``fitness_power``)
+because it does change roulette/stochastic-universal selection pressure.
+
+Parent selection (``parent_selection=``): ``"distinct"`` (default) is pygad's steady-state
+selection (the ``num_parents_mating`` fittest) taken over *distinct* chromosomes. With plain
+``"sss"`` the population fills with clones of the best tour within a few dozen generations,
+the 10 "parents" are copies of one another and crossover becomes a no-op (measured: 6x6
++1.2..3.6%, 8x8 +1.3..2.6% with sss vs optimal / +0..2% with distinct, 3 seeds each). Any
+pygad selection name (``"sss"``, ``"rws"``, ``"tournament"``, ...) can be asked for instead.
+
+Two operator families (``operators=``):
+
+* ``"ox"`` (default) / ``"pmx"``: order crossover or partially-mapped crossover, and a
+  mutation (``mutation=``): ``"mixed"`` (default: half inversions, i.e. 2-opt moves, half
+  or-opt moves of a 1-3 gene segment), ``"inversion"``, ``"insertion"`` or ``"swap"``; passed
+  to pygad as callables (``crossover_type=``/``mutation_type=``) and vectorised over the whole
+  offspring batch. Every child is a permutation by construction, so pygad's (slow) duplicate
+  repair never runs. ``mutation_probability`` is read per *child*: each child gets one move
+  with that probability (a per-gene reading would apply ~7 moves to a 6x6 child and destroy
+  what the crossover kept).
+* ``"pygad"``: the paper-faithful plain pygad run for the reproduction table: pygad's own
+  single-point crossover, random mutation (per-gene probability 0.2, by replacement) over
+  ``gene_space = range(n - 1)``, ``allow_duplicate_genes=False`` so that pygad's repair makes
+  children permutations again, and pygad's ``"sss"`` selection unless asked otherwise. It runs
+  ~1-3 s per generation on 6x6 here (pygad's duplicate repair, ~100x the ``ox`` mode), so use
+  it with a time limit. A chromosome that pygad's repair leaves with a duplicate is penalised
+  (it is not a tour) and can never be returned.
+
+Randomness: pygad gets ``random_seed`` (its parent selection and built-in operators draw from
+its own generators) and our operators draw from a numpy Generator made from the same seed, so
+the same seed gives the same tour unless a ``time_limit_s`` stops the run early (then the number
+of generations depends on the clock).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from agri_gym.field import Field
+from agri_gym.tour import travel_time_matrix
+from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
+
+__all__ = ["GAPlanner", "order_crossover", "pmx_crossover"]
+
+OPERATORS = ("ox", "pmx", "pygad")
+MUTATIONS = ("mixed", "inversion", "swap", "insertion")
+PARENT_SELECTIONS = ("distinct", "sss", "rws", "sus", "rank", "random", "tournament")
+
+
+def _check_int(value: object, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_choice(value: object, name: str, choices: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"unknown {name} {value!r}; choose one of {', '.join(choices)}")
+    return value
+
+
+def _cut_points(rng: np.random.Generator, rows: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per row a segment ``[a, b)`` with ``0 <= a < b <= m``, never the whole chromosome."""
+    a = rng.integers(0, m, size=rows)
+    b = rng.integers(0, m, size=rows)
+    lo = np.minimum(a, b)
+    hi = np.maximum(a, b) + 1
+    whole = (lo == 0) & (hi == m)
+    hi = np.where(whole, m - 1, hi)
+    return lo, hi
+
+
+Cuts = tuple[np.ndarray, np.ndarray]
+
+
+def order_crossover(
+    p1: np.ndarray, p2: np.ndarray, rng: np.random.Generator, cuts: Cuts | None = None
+) -> np.ndarray:
+    """Order crossover (OX1) on rows of permutations of ``0..m-1``.
+
+    Each child keeps the segment ``[a, b)`` of ``p1`` in place and takes the other genes in
+    ``p2``'s cyclic order starting at ``b``. ``cuts`` fixes ``(a, b)`` per row (else random).
+    """
+    rows, m = p1.shape
+    a, b = _cut_points(rng, rows, m) if cuts is None else cuts
+    ar = np.arange(m)
+    in_seg_pos = (ar >= a[:, None]) & (ar < b[:, None])
+    in_seg_val = np.zeros((rows, m), dtype=bool)
+    np.put_along_axis(in_seg_val, p1, in_seg_pos, axis=1)
+    # Walk p2 and the child positions cyclically from b: the segment's positions come last in
+    # that walk, and p2's genes outside the segment fill the first places, in order.
+    walk = (b[:, None] + ar) % m
+    p2_walk = np.take_along_axis(p2, walk, axis=1)
+    keep = ~np.take_along_axis(in_seg_val, p2_walk, axis=1)
+    rank = np.cumsum(keep, axis=1) - 1
+    rr, tt = np.nonzero(keep)
+    child = p1.copy()
+    child[rr, walk[rr, rank[rr, tt]]] = p2_walk[rr, tt]
+    return child
+
+
+def pmx_crossover(
+    p1: np.ndarray, p2: np.ndarray, rng: np.random.Generator, cuts: Cuts | None = None
+) -> np.ndarray:
+    """Partially-mapped crossover (PMX) on rows of permutations.
+
+    The segment ``[a, b)`` of ``p1`` stays in place, the rest comes from ``p2`` with clashes
+    resolved through the segment's value mapping. ``cuts`` fixes ``(a, b)`` per row.
+    """
+    rows, m = p1.shape
+    a, b = _cut_points(rng, rows, m) if cuts is None else cuts
+    ar = np.arange(m)
+    in_seg_pos = (ar >= a[:, None]) & (ar < b[:, None])
+    in_seg_val = np.zeros((rows, m), dtype=bool)
+    np.put_along_axis(in_seg_val, p1, in_seg_pos, axis=1)
+    pos_in_p1 = np.argsort(p1, axis=1)
+    child = p2.copy()
+    r_idx = np.broadcast_to(np.arange(rows)[:, None], (rows, m))
+    clash = ~in_seg_pos & in_seg_val[r_idx, child]
+    # Each mapping step leaves the segment or moves to another segment value; m steps bound it.
+    for _ in range(m):
+        if not clash.any():
+            break
+        rr, cc = np.nonzero(clash)
+        child[rr, cc] = p2[rr, pos_in_p1[rr, child[rr, cc]]]
+        clash[rr, cc] = in_seg_val[rr, child[rr, cc]]
+    return np.where(in_seg_pos, p1, child)
+
+
+def _invert(children: np.ndarray, rows: np.ndarray, rng: np.random.Generator) -> None:
+    m = children.shape[1]
+    a = rng.integers(0, m, size=rows.size)
+    b = rng.integers(0, m, size=rows.size)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    ar = np.arange(m)
+    inside = (ar >= lo[:, None]) & (ar <= hi[:, None])
+    src = np.where(inside, (lo + hi)[:, None] - ar, ar)
+    children[rows] = np.take_along_axis(children[rows], src, axis=1)
+
+
+def _swap(children: np.ndarray, rows: np.ndarray, rng: np.random.Generator) -> None:
+    m = children.shape[1]
+    a = rng.integers(0, m, size=rows.size)
+    b = rng.integers(0, m, size=rows.size)
+    va, vb = children[rows, a], children[rows, b]
+    children[rows, a] = vb
+    children[rows, b] = va
+
+
+def _insert(children: np.ndarray, rows: np.ndarray, rng: np.random.Generator) -> None:
+    """Or-opt: move a segment of 1-3 genes to another place, keeping its direction."""
+    m = children.shape[1]
+    length = rng.integers(1, min(3, m - 1) + 1, size=rows.size)
+    a = rng.integers(0, m - length + 1)
+    c = rng.integers(0, m - length + 1)
+    ar = np.arange(m)
+    in_seg = (ar >= a[:, None]) & (ar < (a + length)[:, None])
+    rest_rank = np.cumsum(~in_seg, axis=1) - 1
+    # Sort keys: the rest keeps its order; the segment slots in just before rest element c.
+    seg_key = c[:, None] - 0.5 + (ar - a[:, None] + 1) / (length[:, None] + 2.0)
+    key = np.where(in_seg, seg_key, rest_rank)
+    src = np.argsort(key, axis=1, kind="stable")
+    children[rows] = np.take_along_axis(children[rows], src, axis=1)
+
+
+def _mixed(children: np.ndarray, rows: np.ndarray, rng: np.random.Generator) -> None:
+    """Half inversions (2-opt), half or-opt moves: the two moves that shorten grid tours.
+
+    Swaps are left out: on 6x6/8x8 adding them made the GA end worse (measured, see
+    scripts/bench_ga.py), as a swap breaks four legs at once.
+    """
+    kind = rng.integers(0, 2, size=rows.size)
+    for k, op in enumerate((_invert, _insert)):
+        sel = rows[kind == k]
+        if sel.size:
+            op(children, sel, rng)
+
+
+_MUTATION_OPS = {"mixed": _mixed, "inversion": _invert, "swap": _swap, "insertion": _insert}
+
+
+def _distinct_parents(
+    fitness: np.ndarray, population: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The k fittest *distinct* chromosomes (clones would make crossover a no-op)."""
+    order = np.argsort(-np.asarray(fitness, dtype=float), kind="stable")
+    # Rows compared by a random-weight hash (wrapping int64): a collision would only drop a
+    # parent, and unique over a 1-D key is ~10x faster than np.unique(axis=0).
+    weights = np.random.default_rng(len(population)).integers(
+        1, 2**62, size=population.shape[1], dtype=np.int64
+    )
+    with np.errstate(over="ignore"):
+        keys = (population[order].astype(np.int64) * weights).sum(axis=1)
+    _, first = np.unique(keys, return_index=True)
+    chosen = order[np.sort(first)][:k]
+    if chosen.size < k:
+        rest = np.setdiff1d(order, chosen, assume_unique=True)
+        chosen = np.concatenate([chosen, rest[: k - chosen.size]])
+    return population[chosen].copy(), chosen
+
+
+class _Tracker:
+    """Mutable run state shared by the pygad callbacks of one plan() call."""
+
+    def __init__(self) -> None:
+        self.cost = math.inf
+        self.genes: np.ndarray | None = None
+        self.generation = 0
+        self.best_generation = 0
+        self.last_t = time.perf_counter()
+
+
+@dataclass(frozen=True)
+class GAPlanner:
+    """Genetic algorithm (pygad) over permutations of the non-start targets.
+
+    Attributes:
+        population: solutions per population (pygad ``sol_per_pop``; the paper's 512).
+        parents: parents mating per generation (pygad ``num_parents_mating``; the paper's 10).
+        mutation_probability: per child for ``ox``/``pmx``, per gene for ``pygad`` (0.2).
+        generations: generations to run (pygad ``num_generations``; the paper's 1000).
+        operators: ``"ox"``, ``"pmx"`` or ``"pygad"`` (see the module docstring).
+        mutation: ``"mixed"``, ``"inversion"``, ``"insertion"`` or ``"swap"`` (``ox``/``pmx``
+            only; ``None``: ``"mixed"``, and pygad's ``"random"`` in the ``pygad`` mode).
+        fitness_power: the paper's "adjusted power coefficient": fitness = (1/T) ** power.
+        keep_elitism: best solutions copied unchanged to the next generation (pygad's 1).
+        parent_selection: ``"distinct"`` or a pygad ``parent_selection_type``; ``None``:
+            ``"distinct"``, and pygad's default ``"sss"`` in the ``pygad`` mode.
+    """
+
+    population: int = 512
+    parents: int = 10
+    mutation_probability: float = 0.2
+    generations: int = 1000
+    operators: str = "ox"
+    mutation: str | None = None
+    fitness_power: float = 1.0
+    keep_elitism: int = 1
+    parent_selection: str | None = None
+    name: str = field(default="ga", init=False)
+
+    def __post_init__(self) -> None:
+        population = _check_int(self.population, "population", 2)
+        parents = _check_int(self.parents, "parents", 1)
+        if parents > population:
+            raise ValueError(f"parents ({parents}) must not exceed population ({population})")
+        generations = _check_int(self.generations, "generations", 1)
+        elitism = _check_int(self.keep_elitism, "keep_elitism", 0)
+        if elitism >= population:
+            raise ValueError(
+                f"keep_elitism ({elitism}) must be below population ({population}) so that "
+                "offspring are made"
+            )
+        p = self.mutation_probability
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+            raise ValueError(f"mutation_probability must be a number in [0, 1], got {p!r}")
+        power = self.fitness_power
+        if (
+            isinstance(power, bool)
+            or not isinstance(power, (int, float))
+            or not math.isfinite(power)
+            or power <= 0
+        ):
+            raise ValueError(f"fitness_power must be a positive number, got {power!r}")
+        _check_choice(self.operators, "operators", OPERATORS)
+        plain = self.operators == "pygad"
+        if plain and self.mutation not in (None, "random"):
+            raise ValueError(
+                f"mutation={self.mutation!r} needs operators='ox' or 'pmx'; the plain pygad mode "
+                "uses pygad's own 'random' mutation"
+            )
+        mutation = "random" if plain else self.mutation or "mixed"
+        if not plain:
+            _check_choice(mutation, "mutation", MUTATIONS)
+        selection = self.parent_selection or ("sss" if plain else "distinct")
+        _check_choice(selection, "parent_selection", PARENT_SELECTIONS)
+        object.__setattr__(self, "mutation", mutation)
+        object.__setattr__(self, "parent_selection", selection)
+        for key, value in (
+            ("population", population),
+            ("parents", parents),
+            ("generations", generations),
+            ("keep_elitism", elitism),
+            ("mutation_probability", float(p)),
+            ("fitness_power", float(power)),
+        ):
+            object.__setattr__(self, key, value)
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """The effective settings, JSON-serialisable."""
+        out = asdict(self)
+        out.pop("name")
+        return out
+
+    def plan(
+        self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
+    ) -> PlanResult:
+        """Evolve a tour of ``field``; ``time_limit_s`` stops between generations."""
+        if not isinstance(field, Field):
+            raise ValueError(f"expected an agri_gym.Field, got {type(field).__name__}")
+        seed = check_seed(seed)
+        limit = check_time_limit(time_limit_s, None)
+        watch = Stopwatch()
+        times = travel_time_matrix(field)
+        start_pos = int(field.target_position[field.start])
+        others = np.array([k for k in range(field.n_targets) if k != start_pos], dtype=np.int64)
+        m = others.size
+        seed_seq = np.random.SeedSequence(seed)
+        rng = np.random.default_rng(seed_seq)
+        info: dict[str, Any] = {"params": self.params, "seed": seed}
+
+        if m <= 2:
+            # Fewer than 3 genes leave nothing for crossover to mix: enumerate instead.
+            with watch.solver():
+                order = min(
+                    (list(range(m)), list(range(m))[::-1]),
+                    key=lambda genes: _path_cost(times, start_pos, others, genes),
+                )
+            tour = (int(field.start), *(int(field.targets[others[g]]) for g in order))
+            info.update(feasible=True, generations_run=0, enumerated=True)
+            return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
+
+        import pygad
+
+        t_start = np.ascontiguousarray(times[start_pos, others])
+        t_others = np.ascontiguousarray(times[np.ix_(others, others)])
+        # Worse than any permutation: a duplicate-carrying chromosome is not a tour.
+        dup_penalty = float(times.max()) * (m + 1) + 1.0
+        power = self.fitness_power
+        track = _Tracker()
+
+        def costs(genes: np.ndarray) -> np.ndarray:
+            g = genes.astype(np.int64, copy=False)
+            total = t_start[g[:, 0]] + t_others[g[:, :-1], g[:, 1:]].sum(axis=1)
+            if self.operators == "pygad":
+                srt = np.sort(g, axis=1)
+                dups = (srt[:, 1:] == srt[:, :-1]).sum(axis=1)
+                total = total + dup_penalty * dups
+            return total
+
+        def fitness(_ga: Any, solutions: np.ndarray, _idx: Any) -> np.ndarray:
+            c = costs(np.asarray(solutions))
+            k = int(np.argmin(c))
+            if c[k] < track.cost and c[k] < dup_penalty:
+                track.cost = float(c[k])
+                track.genes = np.array(solutions[k], dtype=np.int64)
+                track.best_generation = track.generation
+            return np.asarray((1.0 / c) ** power, dtype=float)
+
+        def crossover(parents: np.ndarray, size: tuple[int, int], _ga: Any) -> np.ndarray:
+            par = np.asarray(parents, dtype=np.int64)
+            i = rng.integers(0, par.shape[0], size=size[0])
+            j = rng.integers(0, par.shape[0], size=size[0])
+            op = order_crossover if self.operators == "ox" else pmx_crossover
+            return op(par[i], par[j], rng)
+
+        def mutate(offspring: np.ndarray, _ga: Any) -> np.ndarray:
+            children = np.array(offspring, dtype=np.int64)
+            rows = np.flatnonzero(rng.random(children.shape[0]) < self.mutation_probability)
+            if rows.size:
+                _MUTATION_OPS[str(self.mutation)](children, rows, rng)
+            return children
+
+        def select(fit: np.ndarray, k: int, ga: Any) -> tuple[np.ndarray, np.ndarray]:
+            return _distinct_parents(fit, np.asarray(ga.population), k)
+
+        deadline = None if limit is None else time.perf_counter() + limit
+
+        def on_generation(_ga: Any) -> str | None:
+            track.generation += 1
+            now = time.perf_counter()
+            step, track.last_t = now - track.last_t, now
+            # Stop when one more generation would overrun the deadline.
+            if deadline is not None and now + step >= deadline:
+                return "stop"
+            return None
+
+        initial = rng.permuted(np.tile(np.arange(m, dtype=np.int64), (self.population, 1)), axis=1)
+        pygad_seed = int(seed_seq.generate_state(1)[0])
+        common: dict[str, Any] = {
+            "num_generations": self.generations,
+            "num_parents_mating": self.parents,
+            "fitness_func": fitness,
+            "fitness_batch_size": self.population,
+            "initial_population": initial,
+            "gene_type": int,
+            "parent_selection_type": (
+                select if self.parent_selection == "distinct" else self.parent_selection
+            ),
+            "keep_elitism": self.keep_elitism,
+            "on_generation": on_generation,
+            "random_seed": pygad_seed,
+            "suppress_warnings": True,
+        }
+        if self.operators == "pygad":
+            common.update(
+                crossover_type="single_point",
+                mutation_type="random",
+                mutation_probability=self.mutation_probability,
+                mutation_by_replacement=True,
+                # A range, not a list: pygad's by-space duplicate search is ~6x slower on a list.
+                gene_space={"low": 0, "high": m, "step": 1},
+                allow_duplicate_genes=False,
+            )
+        else:
+            common.update(crossover_type=crossover, mutation_type=mutate)
+
+        with watch.solver():
+            ga = pygad.GA(**common)
+            ga.run()
+
+        info.update(
+            generations_run=int(ga.generations_completed),
+            best_generation=track.best_generation,
+            pygad_version=str(pygad.__version__),
+            pygad_seed=pygad_seed,
+            stopped_by_time_limit=int(ga.generations_completed) < self.generations,
+        )
+        genes = track.genes
+        if genes is None or len(set(genes.tolist())) != m:
+            info["feasible"] = False
+            return PlanResult((), watch.wall_s, watch.solver_s, self.name, info)
+        tour = (int(field.start), *(int(field.targets[others[g]]) for g in genes))
+        info["feasible"] = True
+        return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
+
+
+def _path_cost(times: np.ndarray, start_pos: int, others: np.ndarray, genes: list[int]) -> float:
+    seq = [start_pos, *(int(others[g]) for g in genes)]
+    return float(sum(times[a, b] for a, b in itertools.pairwise(seq)))

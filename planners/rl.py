@@ -1,0 +1,339 @@
+"""RL planner: a MaskablePPO policy (sb3-contrib) rolled out in the AgriSpray env.
+
+One policy serves every field that fits its canvas: it was trained on
+``AgriSprayRandom-v0``-style random fields (rectangles and irregular fields, 3x3 .. 8x8) by
+``scripts/train_rl.py``, which ships the weights in ``planners/weights/``.
+
+The network is fully convolutional so that what it learns about one neighbourhood of the
+field applies everywhere on the canvas: a residual 3x3 conv trunk (with a pooled field-wide
+context added half-way, because a 3x3 stack alone cannot see across an 8x8 field) and a 1x1
+conv that gives one logit per canvas cell, i.e. per action, minus a learned multiple of the
+leg-time observation channel (a nearest-first prior, so training starts from a soft greedy
+policy and learns where to deviate from it). The critic pools the same trunk.
+
+torch and stable-baselines3 are imported lazily (inside functions), so ``import planners``
+stays fast; the network classes are built on first use by :func:`policy_class`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from contextlib import contextmanager
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agri_gym.field import Field
+from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
+
+__all__ = [
+    "DEFAULT_WEIGHTS",
+    "RETRAIN_HINT",
+    "RLPlanner",
+    "load_model",
+    "policy_class",
+    "rollout",
+]
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+#: The shipped policy (made by ``python scripts/train_rl.py --retrain``).
+DEFAULT_WEIGHTS = WEIGHTS_DIR / "agrispray_maskppo.zip"
+RETRAIN_HINT = "python scripts/train_rl.py --retrain"
+
+
+@lru_cache(maxsize=1)
+def policy_class() -> type:
+    """The ``CellPolicy`` class (a MaskableActorCriticPolicy with per-cell logits).
+
+    Built lazily so torch/sb3 load only when an RL model is used; cached so that every caller
+    (and pickled references inside a saved model) sees the same class object.
+    """
+    return _build_classes()["CellPolicy"]
+
+
+def _build_classes() -> dict[str, type]:
+    import torch as th
+    from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+    from torch import nn
+
+    class CellTrunk(BaseFeaturesExtractor):  # type: ignore[misc]
+        """Residual 3x3 conv trunk over the (6, H, W) observation, flattened per cell."""
+
+        def __init__(self, observation_space: Any, channels: int = 32, blocks: int = 4) -> None:
+            n_in, height, width = (int(v) for v in observation_space.shape)
+            # one extra plane: the raw leg-time channel, passed through for the heads' prior
+            super().__init__(observation_space, features_dim=(channels + 1) * height * width)
+            self.channels, self.height, self.width = channels, height, width
+            self.stem = nn.Conv2d(n_in, channels, 3, padding=1)
+            self.blocks = nn.ModuleList(
+                nn.Conv2d(channels, channels, 3, padding=1) for _ in range(blocks)
+            )
+            self.context = nn.Linear(channels, channels)
+            self.context_at = blocks // 2
+
+        def forward(self, obs: th.Tensor) -> th.Tensor:
+            in_field = obs[:, 4:5]
+            cells = in_field.sum(dim=(2, 3)).clamp(min=1.0)
+            x = th.relu(self.stem(obs))
+            for k, conv in enumerate(self.blocks):
+                if k == self.context_at:
+                    pooled = (x * in_field).sum(dim=(2, 3)) / cells
+                    x = x + th.relu(self.context(pooled))[:, :, None, None]
+                x = x + th.relu(conv(x))
+            return th.flatten(th.cat([x, obs[:, 5:6]], dim=1), 1)
+
+    class CellHeads(nn.Module):
+        """Per-cell action logits (1x1 conv plus a nearest-first prior) and a critic latent.
+
+        The prior ``-nearness * leg_time`` makes the untrained policy a soft nearest
+        neighbour, so PPO spends its steps learning where to deviate from greedy (tie-breaks,
+        not stranding cells) instead of rediscovering that short legs are cheap. ``nearness``
+        is learned (its softplus keeps it positive).
+        """
+
+        def __init__(
+            self, channels: int, height: int, width: int, value_dim: int = 64, prior: float = 30.0
+        ) -> None:
+            super().__init__()
+            self.shape = (channels + 1, height, width)
+            self.latent_dim_pi = height * width
+            self.latent_dim_vf = value_dim
+            self.logits = nn.Conv2d(channels, 1, 1)
+            # inverse softplus, so that softplus(raw) == prior at the start
+            self.nearness_raw = nn.Parameter(th.tensor(float(prior + np.log1p(-np.exp(-prior)))))
+            self.value = nn.Sequential(nn.Linear(2 * channels, value_dim), nn.ReLU())
+
+        def forward(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+            return self.forward_actor(features), self.forward_critic(features)
+
+        def forward_actor(self, features: th.Tensor) -> th.Tensor:
+            x = features.view(-1, *self.shape)
+            prior = nn.functional.softplus(self.nearness_raw) * x[:, -1:]
+            return th.flatten(self.logits(x[:, :-1]) - prior, 1)
+
+        def forward_critic(self, features: th.Tensor) -> th.Tensor:
+            x = features.view(-1, *self.shape)[:, :-1]
+            pooled = th.cat([x.mean(dim=(2, 3)), x.amax(dim=(2, 3))], dim=1)
+            return self.value(pooled)
+
+    class CellPolicy(MaskableActorCriticPolicy):  # type: ignore[misc]
+        """MaskablePPO policy whose logits come straight from the per-cell head."""
+
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            kwargs.setdefault("features_extractor_class", CellTrunk)
+            super().__init__(*args, **kwargs)
+
+        def _build_mlp_extractor(self) -> None:
+            trunk: Any = self.features_extractor
+            heads: Any = CellHeads(trunk.channels, trunk.height, trunk.width)
+            self.mlp_extractor = heads
+
+        def _build(self, lr_schedule: Any) -> None:
+            super()._build(lr_schedule)
+            # The head already emits one logit per action: a dense H*W x H*W layer on top would
+            # tie every cell to absolute canvas positions and lose the conv's translation sharing.
+            self.action_net = nn.Identity()
+            heads: Any = self.mlp_extractor
+            nn.init.orthogonal_(heads.logits.weight, gain=0.01)
+            nn.init.zeros_(heads.logits.bias)
+            optimizer_class: Any = self.optimizer_class
+            self.optimizer = optimizer_class(
+                self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+            )
+
+    # Picklable by reference: a saved model names planners.rl.CellPolicy etc.
+    for cls in (CellTrunk, CellHeads, CellPolicy):
+        cls.__module__ = __name__
+        cls.__qualname__ = cls.__name__
+        globals()[cls.__name__] = cls
+    return {"CellTrunk": CellTrunk, "CellHeads": CellHeads, "CellPolicy": CellPolicy}
+
+
+def __getattr__(name: str) -> Any:
+    # Unpickling a saved model looks up planners.rl.CellPolicy (and friends) by name.
+    if name in ("CellTrunk", "CellHeads", "CellPolicy"):
+        policy_class()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _check_device(device: object) -> str:
+    if not isinstance(device, str) or not (
+        device in ("auto", "cpu", "cuda") or device.startswith("cuda:")
+    ):
+        raise ValueError(f"device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got {device!r}")
+    return device
+
+
+def _weights_path(weights: object) -> Path:
+    if weights is None:
+        return DEFAULT_WEIGHTS
+    if not isinstance(weights, (str, Path)):
+        raise ValueError(f"weights must be None or a path to a .zip, got {weights!r}")
+    return Path(weights)
+
+
+def load_model(weights: str | Path | None = None, device: str = "auto") -> Any:
+    """Load a trained MaskablePPO model (the shipped one by default).
+
+    Raises:
+        ValueError: the weights file does not exist (with the command that regenerates it).
+    """
+    path = _weights_path(weights)
+    device = _check_device(device)
+    if not path.is_file():
+        raise ValueError(
+            f"RL weights file {str(path)!r} not found; regenerate the shipped policy with "
+            f"`{RETRAIN_HINT}` (or pass weights= a model saved by scripts/train_rl.py)"
+        )
+    policy_class()  # define the classes the saved model refers to
+    import zipfile
+
+    from sb3_contrib import MaskablePPO
+
+    try:
+        return MaskablePPO.load(str(path), device=device)
+    except (zipfile.BadZipFile, KeyError, EOFError, ValueError) as exc:
+        raise ValueError(
+            f"RL weights file {str(path)!r} is not a model saved by scripts/train_rl.py "
+            f"({type(exc).__name__}: {exc}); regenerate it with `{RETRAIN_HINT}`"
+        ) from exc
+
+
+def model_canvas(model: Any) -> tuple[int, int]:
+    """The (rows, cols) canvas a model was trained on, from its observation space."""
+    _, height, width = (int(v) for v in model.observation_space.shape)
+    return height, width
+
+
+def check_fits(field: Field, canvas: tuple[int, int]) -> None:
+    """Raise a ValueError when ``field`` is larger than the policy's canvas."""
+    if field.rows > canvas[0] or field.cols > canvas[1]:
+        raise ValueError(
+            f"field {field.rows}x{field.cols} is larger than the RL policy's "
+            f"{canvas[0]}x{canvas[1]} canvas; retrain for a larger canvas with "
+            f"`python scripts/train_rl.py --retrain --canvas {max(field.rows, canvas[0])}x"
+            f"{max(field.cols, canvas[1])}`"
+        )
+
+
+@contextmanager
+def _torch_threads(threads: int | None) -> Iterator[None]:
+    """Run the block with ``threads`` intra-op torch threads, restoring the count after."""
+    if threads is None:
+        yield
+        return
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def rollout(
+    model: Any, field: Field, *, threads: int | None = None
+) -> tuple[tuple[int, ...], bool, int]:
+    """Roll the policy out greedily (deterministic, masked) on ``field``.
+
+    Args:
+        model: a MaskablePPO model (see :func:`load_model`).
+        field: the field to cover; it must fit the model's canvas.
+        threads: torch CPU threads during the rollout (``None`` leaves torch's setting).
+
+    Returns:
+        (tour, complete, steps): the visited cells start first, whether every target was
+        covered, and the number of policy steps taken.
+    """
+    from agri_gym.env import AgriSprayEnv
+
+    canvas = model_canvas(model)
+    check_fits(field, canvas)
+    env = AgriSprayEnv(field, canvas=canvas)
+    obs, _ = env.reset()
+    steps = 0
+    mask = env.action_masks()
+    terminated = truncated = not mask.any()
+    with _torch_threads(threads):
+        while not (terminated or truncated):
+            action, _ = model.predict(obs, deterministic=True, action_masks=mask)
+            obs, _, terminated, truncated, _ = env.step(int(np.asarray(action).item()))
+            mask = env.action_masks()
+            steps += 1
+    return env.tour, bool(not mask.any()), steps
+
+
+class RLPlanner:
+    """Plan a tour with the trained MaskablePPO policy.
+
+    Args:
+        weights: path to a model saved by ``scripts/train_rl.py``; ``None`` loads the shipped
+            ``planners/weights/agrispray_maskppo.zip``.
+        device: torch device, ``"auto"`` (CUDA when present), ``"cpu"``, ``"cuda"``, ``"cuda:N"``.
+        threads: torch CPU threads during a rollout. 1 by default: a rollout is one batch-1
+            forward pass of an 8x8 conv net per step, where extra threads only add
+            synchronisation (measured here: 0.1 s vs 2.8 s per 8x8 rollout with 2 threads on
+            busy shared cores). ``None`` leaves torch's own setting.
+
+    The rollout is deterministic (arg-max over the masked logits), so ``seed`` does not change
+    the tour; it is validated for the common interface. ``time_limit_s`` is validated too: a
+    rollout takes one forward pass per target (milliseconds), far below any sensible limit.
+    """
+
+    name = "rl"
+
+    def __init__(
+        self, weights: str | Path | None = None, device: str = "auto", threads: int | None = 1
+    ) -> None:
+        self.weights = _weights_path(weights)
+        self.device = _check_device(device)
+        if threads is not None and (
+            isinstance(threads, bool) or not isinstance(threads, int) or threads <= 0
+        ):
+            raise ValueError(f"threads must be None or a positive int, got {threads!r}")
+        self.threads = threads
+        self.model = load_model(self.weights, self.device)
+        self.canvas = model_canvas(self.model)
+        meta_path = self.weights.with_suffix(".json")
+        self.metadata: dict[str, Any] = (
+            json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        )
+
+    def plan(
+        self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
+    ) -> PlanResult:
+        """Roll the policy out on ``field`` and return its tour."""
+        watch = Stopwatch()
+        if not isinstance(field, Field):
+            raise ValueError(f"field must be an agri_gym.Field, got {type(field).__name__}")
+        check_seed(seed)
+        check_time_limit(time_limit_s, None)
+        check_fits(field, self.canvas)
+        with watch.solver():
+            tour, complete, steps = rollout(self.model, field, threads=self.threads)
+        info = {
+            "feasible": complete,
+            "steps": steps,
+            "params": {
+                "weights": str(self.weights),
+                "device": self.device,
+                "torch_device": str(self.model.device),
+                "threads": self.threads,
+                "canvas": list(self.canvas),
+                "deterministic": True,
+                "trained_timesteps": self.metadata.get("timesteps"),
+            },
+        }
+        return PlanResult(
+            tour=tour if complete else (),
+            wall_time_s=watch.wall_s,
+            solver_time_s=watch.solver_s,
+            planner=self.name,
+            info=info,
+        )

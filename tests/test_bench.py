@@ -1,0 +1,257 @@
+"""The benchmark runner: real planner runs on tiny fields, rows checked against the scorer."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from agri_gym import Field, score_tour
+from planners import bench, figures
+from planners.bench import BenchConfig, Instance, PlannerSpec
+
+RING = """
+S..
+.#.
+...
+"""
+
+
+def _instances() -> tuple[Instance, ...]:
+    return (
+        Instance("3x3", "paper", Field.rectangle(3, 3, name="3x3")),
+        Instance("ring-3x3", "irregular", Field.from_ascii(RING, name="ring-3x3")),
+    )
+
+
+def _specs() -> tuple[PlannerSpec, ...]:
+    return (PlannerSpec.of("serpentine", "serpentine"), PlannerSpec.of("greedy", "greedy"))
+
+
+def _config(tmp_path: Path, executor: str = "serial", **kw: object) -> BenchConfig:
+    base: dict[str, object] = {
+        "run_name": "t",
+        "results_dir": tmp_path,
+        "specs": _specs(),
+        "instances": _instances(),
+        "seeds": (0, 1),
+        "executor": executor,
+        "progress": False,
+        "exact_time_limit_s": 10.0,
+    }
+    base.update(kw)
+    return BenchConfig(**base)  # type: ignore[arg-type]
+
+
+def _strip(row: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in row.items() if k not in bench.TIMING_FIELDS}
+
+
+def _lines(path: Path) -> list[str]:
+    return path.read_text().splitlines()
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory: pytest.TempPathFactory) -> bench.BenchOutcome:
+    """One finished run, shared by the tests that only read it."""
+    return bench.run_bench(_config(tmp_path_factory.mktemp("done")), log=lambda _m: None)
+
+
+def test_rows_are_rescored_by_the_one_scorer(done: bench.BenchOutcome) -> None:
+    out = done
+    rows = bench.read_rows(out.run_dir)
+    assert len(rows) == 2 * 2 * 2 == out.n_new
+    fields = {i.name: i.field for i in _instances()}
+    for row in rows:
+        score = score_tour(fields[row["instance"]], row["tour"])
+        assert row["valid"] is True and score.valid
+        assert row["flight_time_s"] == score.flight_time_s
+        assert row["n_targets"] == fields[row["instance"]].n_targets
+        assert row["git_rev"] and "python" in row["versions"] and "numpy" in row["versions"]
+        assert row["key"].startswith(row["planner"] + "|")
+    serp = {r["instance"]: r for r in rows if r["planner"] == "serpentine"}
+    # hand-computed: a 3x3 serpentine is 8 side steps of 1 s; the reference is the proven 8 s
+    assert serp["3x3"]["flight_time_s"] == pytest.approx(8.0)
+    assert serp["3x3"]["reference_s"] == pytest.approx(8.0)
+    assert serp["3x3"]["reference_proven"] is True
+    assert serp["3x3"]["gap_pct"] == pytest.approx(0.0, abs=1e-9)
+    # the ring around a pylon is 7 side steps, which equals its MST bound: proven optimal
+    ring = [r for r in rows if r["instance"] == "ring-3x3"]
+    assert all(r["reference_s"] == pytest.approx(7.0) and r["reference_proven"] for r in ring)
+    for r in ring:
+        assert r["gap_pct"] == pytest.approx(100 * (r["flight_time_s"] - 7.0) / 7.0)
+    # rows.csv holds the same rows; the references are cached once per instance
+    csv_lines = _lines(out.run_dir / "rows.csv")
+    assert csv_lines[0].split(",")[: len(bench.ROW_FIELDS)] == list(bench.ROW_FIELDS)
+    assert len(csv_lines) == 1 + len(rows)
+    refs = [json.loads(x) for x in _lines(out.run_dir / "references.jsonl")]
+    assert sorted(r["instance"] for r in refs) == ["3x3", "ring-3x3"]
+    summary = json.loads((out.run_dir / "summary.json").read_text())
+    assert summary["this_run_rows"] == len(rows)
+
+
+def test_rerun_resumes_and_a_torn_line_is_dropped(tmp_path: Path) -> None:
+    cfg = _config(tmp_path)
+    first = bench.run_bench(cfg, log=lambda _m: None)
+    rows_path = first.run_dir / "rows.jsonl"
+    before = _lines(rows_path)
+    again = bench.run_bench(cfg, log=lambda _m: None)
+    assert (again.n_new, again.n_skipped) == (0, len(before))
+    assert _lines(rows_path) == before  # nothing re-run, nothing duplicated
+
+    # as if Ctrl-C hit mid-run: two rows lost and the next one torn mid-write
+    kept = before[:-2]
+    rows_path.write_text("\n".join(kept) + "\n" + before[-2][: len(before[-2]) // 2])
+    resumed = bench.run_bench(cfg, log=lambda _m: None)
+    assert (resumed.n_new, resumed.n_skipped) == (2, len(kept))
+    after = [json.loads(x) for x in _lines(rows_path)]  # every line whole JSON
+    assert len(after) == len(before)
+    assert sorted(r["key"] for r in after) == sorted(json.loads(x)["key"] for x in before)
+    assert [_strip(r) for r in resumed.rows] == [_strip(r) for r in first.rows]
+
+
+def test_different_params_are_different_rows(tmp_path: Path) -> None:
+    bench.run_bench(_config(tmp_path, seeds=(0,)), log=lambda _m: None)
+    other = PlannerSpec.of("serpentine", "serpentine", time_limit_s=5.0)
+    out = bench.run_bench(_config(tmp_path, seeds=(0,), specs=(other,)), log=lambda _m: None)
+    assert out.n_new == 2 and out.n_skipped == 0
+
+
+def test_process_pool_gives_the_same_rows_as_serial(
+    tmp_path: Path, done: bench.BenchOutcome
+) -> None:
+    serial = done
+    pool = bench.run_bench(_config(tmp_path / "b", "process", workers=2), log=lambda _m: None)
+    assert [_strip(r) for r in pool.rows] == [_strip(r) for r in serial.rows]
+    assert all(r["wall_time_s"] >= 0 and r["solver_time_s"] >= 0 for r in pool.rows)
+
+
+# about 10 s here (ray.init is most of it): inside the default suite's budget
+def test_ray_gives_the_same_rows_as_serial(tmp_path: Path, done: bench.BenchOutcome) -> None:
+    pytest.importorskip("ray")
+    serial = done
+    ray_rows = bench.run_bench(_config(tmp_path / "b", "ray", workers=2), log=lambda _m: None)
+    assert [_strip(r) for r in ray_rows.rows] == [_strip(r) for r in serial.rows]
+
+
+def test_figures_and_table_come_from_the_rows_file_only(
+    tmp_path: Path, done: bench.BenchOutcome
+) -> None:
+    out = done
+    # a fresh folder holding nothing but the rows file
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    rows = bench.read_rows(out.run_dir)
+    edited = []
+    for r in rows:
+        if r["planner"] == "greedy" and r["instance"] == "3x3":
+            r = {**r, "flight_time_s": 123.25}  # an edit in the file must show in the table
+        edited.append(json.dumps(r))
+    (lone / "rows.jsonl").write_text("\n".join(edited) + "\n")
+    written = figures.write_outputs(lone)
+    names = sorted(p.name for p in written)
+    assert names == sorted([f[0] for f in figures.FIGURES] + ["table.md"])
+    for p in written:
+        assert p.stat().st_size > 0
+        if p.suffix == ".png":
+            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = (lone / "table.md").read_text()
+    assert "123.2 ± 0.0" in table
+    assert "| serpentine |" in table and "| greedy |" in table
+    assert "8.0 ± 0.0 (+0.0%)" in table  # serpentine on 3x3, optimal
+    assert "8.00 (" in table and "7.00 (" in table  # the references
+
+
+def test_update_readme_replaces_only_the_block(tmp_path: Path) -> None:
+    out = bench.run_bench(_config(tmp_path / "res"), log=lambda _m: None)
+    figures.write_outputs(out.run_dir)
+    readme = tmp_path / "README.md"
+    readme.write_text(
+        "# Title\nintro\n<!-- bench-table:start -->\nold table\n<!-- bench-table:end -->\ntail\n"
+    )
+    figures.update_readme(readme, out.run_dir)
+    text = readme.read_text()
+    assert text.startswith("# Title\nintro\n<!-- bench-table:start -->\n")
+    assert text.endswith("<!-- bench-table:end -->\ntail\n")
+    assert "old table" not in text and "| serpentine |" in text
+    assert "(docs/figures/fig2_flight_time.png)" in text
+    assert (tmp_path / "docs" / "figures" / "fig3_calc_time.png").is_file()
+
+    bare = tmp_path / "BARE.md"
+    bare.write_text("no markers\n")
+    with pytest.raises(ValueError, match="bench-table"):
+        figures.update_readme(bare, out.run_dir)
+    assert bare.read_text() == "no markers\n"
+
+
+def test_compute_reference_on_a_rectangle_from_a_corner() -> None:
+    inst = Instance("4x5", "paper", Field.rectangle(4, 5, name="4x5"))
+    ref = bench.compute_reference(inst, exact_time_limit_s=10.0)
+    assert ref.reference_s == pytest.approx(19.0)  # (n - 1) side steps of 1 s
+    assert ref.proven and ref.lower_bound_s == pytest.approx(19.0)
+    assert ref.reference in ("exact", "rectangle")
+
+
+def test_resolve_specs_and_instances() -> None:
+    quick = bench.resolve_specs(None, quick=True, amplify_token=False)
+    labels = [s.label for s in quick]
+    assert "sa-quick" in labels and "ga-quick" in labels and "qubo-ae" not in labels
+    assert {s.setting for s in quick if s.label.endswith("-quick")} == {"quick"}
+    full = bench.resolve_specs(None, quick=False, amplify_token=True)
+    assert {"qubo", "qubo-ae", "sa", "ga", "rl", "exact", "lkh"} <= {s.label for s in full}
+    assert dict(next(s for s in full if s.label == "ga").params) == {}  # paper defaults
+    assert [s.label for s in bench.resolve_specs(["greedy", "sa-quick"])] == ["greedy", "sa-quick"]
+    with pytest.raises(ValueError, match="unknown planner 'nope'"):
+        bench.resolve_specs(["nope"])
+    custom = bench.override_params(
+        bench.resolve_specs(["greedy", "sa-quick"]), [("sa-quick", "num_reads", 7)]
+    )
+    assert [s.label for s in custom] == ["greedy", "sa-quick[num_reads=7]"]
+    assert dict(custom[1].params) == {"num_reads": 7} and custom[1].setting == "custom"
+    with pytest.raises(ValueError, match="no planner 'foo'"):
+        bench.override_params(custom, [("foo", "x", 1)])
+
+    names = [i.name for i in bench.resolve_instances(None, quick=True)]
+    assert names[:7] == ["3x3", "3x4", "4x4", "4x5", "5x5", "5x6", "6x6"]
+    assert names[7:] == list(bench.QUICK_IRREGULAR)
+    assert len(bench.resolve_instances(["irregular"])) == 7
+    assert bench.resolve_instances(["7x3"])[0].field.n_targets == 21
+    with pytest.raises(ValueError, match="malformed size '6x'"):
+        bench.resolve_instances(["6x"])
+    with pytest.raises(ValueError, match="unknown instance 'moon'"):
+        bench.resolve_instances(["moon"])
+
+
+def test_bad_config_and_unwritable_folder(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="executor"):
+        _config(tmp_path, executor="gpu")
+    with pytest.raises(ValueError, match="workers"):
+        _config(tmp_path, workers=0)
+    with pytest.raises(ValueError, match="unique"):
+        _config(tmp_path, specs=_specs() + _specs())
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    with pytest.raises(ValueError, match="cannot write to the results folder"):
+        bench.run_bench(_config(blocker / "sub"), log=lambda _m: None)
+    assert blocker.read_text() == "x"
+
+
+def test_a_failing_planner_is_a_row_not_a_crash(tmp_path: Path) -> None:
+    # GA refuses parents > population when built: the error is recorded in every row
+    bad = PlannerSpec.of("ga-bad", "ga", {"population": 4, "parents": 10})
+    out = bench.run_bench(_config(tmp_path, specs=(bad,), seeds=(0,)), log=lambda _m: None)
+    assert len(out.rows) == 2
+    for row in out.rows:
+        assert row["valid"] is False and row["feasible"] is False
+        assert row["flight_time_s"] is None and row["gap_pct"] is None
+        assert "parents" in row["error"] and row["tour"] == []
+    assert math.isfinite(out.rows[0]["reference_s"])
+    # an errored row is not "finished": a rerun tries it again and the new row supersedes it
+    again = bench.run_bench(_config(tmp_path, specs=(bad,), seeds=(0,)), log=lambda _m: None)
+    assert (again.n_new, again.n_skipped) == (2, 0)
+    assert len(bench.read_rows(again.run_dir)) == 2
+    assert len(_lines(again.run_dir / "rows.jsonl")) == 4

@@ -1,0 +1,195 @@
+"""The RL planner: shipped weights, deterministic masked rollouts, bad input, smoke training."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import planners
+from agri_gym import Field, score_tour
+from agri_gym.generators import irregular_suite, paper_instances
+from planners.base import PlanResult
+
+ROOT = Path(__file__).resolve().parents[1]
+WEIGHTS = ROOT / "planners" / "weights" / "agrispray_maskppo.zip"
+META = WEIGHTS.with_suffix(".json")
+
+
+@pytest.fixture(scope="module")
+def rl():
+    return planners.make("rl")
+
+
+def _suite(name: str) -> Field:
+    return next(f for f in irregular_suite() if f.name == name)
+
+
+def test_import_stays_light():
+    code = "import sys, planners, planners.rl; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_shipped_weights_are_small_and_documented():
+    assert WEIGHTS.is_file()
+    assert WEIGHTS.stat().st_size < 2 * 1024 * 1024
+    meta = json.loads(META.read_text())
+    assert meta["smoke"] is False
+    assert meta["command"].startswith("python scripts/train_rl.py")
+    assert meta["timesteps"] > 100_000
+    assert {"torch", "stable_baselines3", "sb3_contrib"} <= set(meta["versions"])
+    assert meta["canvas"] == [8, 8]
+    assert {"paper_rectangles", "irregular_6x6", "irregular_8x8"} <= set(meta["final_metrics"])
+
+
+@pytest.mark.parametrize("field", [Field.rectangle(6, 6), _suite("pylons-6x6"), _suite("ring-8x8")])
+def test_valid_tour_and_result_contract(rl, field):
+    result = rl.plan(field, seed=3)
+    assert isinstance(result, PlanResult)
+    assert result.planner == "rl"
+    assert result.info["feasible"] is True
+    score = score_tour(field, result.tour)
+    assert score.valid, score.problems
+    assert result.tour[0] == field.start
+    assert sorted(result.tour) == sorted(int(c) for c in field.targets)
+    assert 0 < result.solver_time_s <= result.wall_time_s
+    assert json.loads(json.dumps(result.info["params"]))["canvas"] == [8, 8]
+    assert result.info["steps"] == field.n_targets - 1  # masked: never an invalid action
+
+
+def test_deterministic_across_calls_seeds_and_instances(rl):
+    field = _suite("orchard-5x5")
+    first = rl.plan(field, seed=0).tour
+    assert rl.plan(field, seed=123).tour == first
+    assert planners.make("rl", device="cpu").plan(field).tour == first
+
+
+def test_shipped_metrics_reproduce(rl):
+    # the metadata's per-rectangle flight times came from the same deterministic rollout
+    recorded = json.loads(META.read_text())["final_metrics"]["paper_rectangles"]["per_field"]
+    for field in paper_instances():
+        flight = score_tour(field, rl.plan(field).tour).flight_time_s
+        assert flight == pytest.approx(recorded[field.name]["rl_s"], abs=1e-9)
+        assert flight >= field.rows * field.cols - 1 - 1e-9  # never below the optimum
+
+
+def test_single_target_field(rl):
+    field = Field.from_ascii("S#\n##")
+    result = rl.plan(field)
+    assert result.tour == (0,) and result.info["feasible"] is True
+
+
+def test_missing_weights_file_says_how_to_regenerate(tmp_path):
+    with pytest.raises(ValueError, match=r"not found.*scripts/train_rl\.py --retrain"):
+        planners.make("rl", weights=tmp_path / "nope.zip")
+
+
+def test_corrupt_weights_file(tmp_path):
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"not a model saved by scripts/train_rl\.py"):
+        planners.make("rl", weights=bad)
+
+
+def test_field_larger_than_canvas(rl):
+    with pytest.raises(
+        ValueError, match=r"9x9 is larger than the RL policy's 8x8 canvas.*--retrain"
+    ):
+        rl.plan(Field.rectangle(9, 9))
+    with pytest.raises(ValueError, match="8x8 canvas"):
+        rl.plan(Field.rectangle(4, 10))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"device": "tpu"}, "device must be"),
+        ({"device": 0}, "device must be"),
+        ({"weights": 42}, "weights must be"),
+        ({"threads": 0}, "threads must be"),
+        ({"threads": True}, "threads must be"),
+    ],
+)
+def test_bad_parameters(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        planners.make("rl", **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("plan_kwargs", "match"),
+    [
+        ({"seed": -1}, "seed"),
+        ({"time_limit_s": 0}, "time_limit_s"),
+        ({"time_limit_s": "1"}, "time"),
+    ],
+)
+def test_bad_plan_arguments(rl, plan_kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        rl.plan(Field.rectangle(3, 3), **plan_kwargs)
+
+
+def test_not_a_field(rl):
+    with pytest.raises(ValueError, match=r"agri_gym\.Field"):
+        rl.plan("6x6")  # type: ignore[arg-type]
+
+
+def _train(out: Path, *extra: str, timeout: float) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, str(ROOT / "scripts" / "train_rl.py"), "--out", str(out), *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def test_smoke_training_run(tmp_path):
+    out = tmp_path / "rl"
+    proc = _train(out, "--smoke", "--seed", "1", timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for name in ("agrispray_maskppo.zip", "agrispray_maskppo.json", "rl_training.csv"):
+        assert (out / name).is_file(), name
+    assert (out / "rl_training.png").stat().st_size > 1000
+    with (out / "rl_training.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) >= 2 and int(rows[-1]["timesteps"]) >= 2048
+    meta = json.loads((out / "agrispray_maskppo.json").read_text())
+    assert meta["smoke"] is True and meta["seed"] == 1
+    # what it saved is a working planner
+    tiny = planners.make("rl", weights=out / "agrispray_maskppo.zip")
+    field = Field.rectangle(3, 3)
+    assert score_tour(field, tiny.plan(field).tour).valid
+    # and it refuses to overwrite existing weights without --retrain
+    again = _train(out, "--smoke", timeout=120)
+    assert again.returncode == 2 and "--retrain" in again.stderr
+
+
+def test_training_script_rejects_bad_flags(tmp_path):
+    proc = _train(tmp_path, "--timesteps", "0", timeout=60)
+    assert proc.returncode != 0 and "--timesteps must be positive" in proc.stderr
+    proc = _train(tmp_path, "--canvas", "8by8", timeout=60)
+    assert proc.returncode != 0 and "malformed size" in proc.stderr
+
+
+@pytest.mark.slow
+def test_full_training_reaches_the_goals(tmp_path):
+    """The shipped recipe (about 20-25 minutes on 2 shared cores)."""
+    out = tmp_path / "rl"
+    proc = _train(out, "--figure", str(tmp_path / "curve.png"), timeout=3600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    metrics = json.loads((out / "agrispray_maskppo.json").read_text())["final_metrics"]
+    assert metrics["paper_rectangles"]["mean_gap_pct"] <= 3.0
+    assert metrics["irregular_6x6"]["rl_mean_gap_pct"] <= 8.0
+    assert metrics["irregular_8x8"]["rl_mean_gap_pct"] <= 8.0
+
+
+def test_rollout_restores_torch_threads(rl):
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        rl.plan(Field.rectangle(4, 4))
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
