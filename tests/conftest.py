@@ -6,10 +6,10 @@ import os
 
 import pytest
 
-from agri_gym import Field
-
 # Keep hypothesis quick and reproducible in CI.
 from hypothesis import settings
+
+from agri_gym import Field
 
 settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True)
 settings.register_profile("dev", max_examples=60, deadline=None)

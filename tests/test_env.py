@@ -23,7 +23,9 @@ def test_gymnasium_check_env(env_id):
 def test_sb3_check_env(env_id):
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    with pytest.warns(UserWarning):  # SB3 notes the 6x8x8 float image is not a uint8 CnnPolicy image
+    with pytest.warns(
+        UserWarning
+    ):  # SB3 notes the 6x8x8 float image is not a uint8 CnnPolicy image
         sb3_check_env(gym.make(env_id).unwrapped)
 
 
@@ -41,7 +43,9 @@ def rollout(env, seed, steps=200):
     trace = [obs.copy()]
     for _ in range(steps):
         valid = np.flatnonzero(info["action_mask"])
-        action = int(rng.choice(valid)) if rng.random() < 0.9 else int(rng.integers(env.action_space.n))
+        action = (
+            int(rng.choice(valid)) if rng.random() < 0.9 else int(rng.integers(env.action_space.n))
+        )
         obs, reward, terminated, truncated, info = env.step(action)
         trace.append((obs.copy(), reward, terminated, truncated, info["tour"]))
         if terminated or truncated:
@@ -92,10 +96,12 @@ def test_invalid_actions_do_not_move_and_cost_the_penalty(ring_field):
     env = AgriSprayEnv(ring_field, max_episode_steps=5)
     env.reset(seed=0)
     for bad in (0, 4):  # the start (covered) and the no-fly centre
-        obs, reward, terminated, truncated, info = env.step(bad)
+        _, reward, _, truncated, info = env.step(bad)
         assert reward == -env.invalid_action_penalty_s and info["tour"] == (0,)
     assert info["invalid_actions"] == 2
-    assert env.invalid_action_penalty_s == pytest.approx(float(agri_gym.travel_time_matrix(ring_field).max()))
+    assert env.invalid_action_penalty_s == pytest.approx(
+        float(agri_gym.travel_time_matrix(ring_field).max())
+    )
     env.step(0), env.step(0)
     *_, truncated, info = env.step(0)
     assert truncated and info["invalid_actions"] == 5
@@ -136,14 +142,14 @@ def field_and_tour(draw):
 def test_replay_equals_score_and_mask_tracks_uncovered(case):
     fld, tour = case
     env = AgriSprayEnv(fld)
-    obs, info = env.reset(seed=0)
+    _, info = env.reset(seed=0)
     total = 0.0
     for k, cell in enumerate(tour[1:], start=1):
         covered = set(tour[:k])
         expected = {int(c) for c in fld.targets} - covered
         assert {env.action_to_cell(a) for a in np.flatnonzero(info["action_mask"])} == expected
         assert np.array_equal(env.action_masks(), info["action_mask"])
-        obs, reward, terminated, truncated, info = env.step(env.cell_to_action(cell))
+        _, reward, terminated, truncated, info = env.step(env.cell_to_action(cell))
         total += reward
         assert terminated == (k == len(tour) - 1) and not truncated
     score = score_tour(fld, tour)

@@ -120,7 +120,7 @@ def test_from_ascii_bad_input(art, match):
 
 def test_start_on_nofly_or_free_rejected():
     kinds = (CellKind.NOFLY, CellKind.TARGET, CellKind.FREE, CellKind.TARGET)
-    with pytest.raises(ValueError, match="no-fly|nofly"):
+    with pytest.raises(ValueError, match=r"no-fly|nofly"):
         Field(2, 2, kinds, start=0)
     with pytest.raises(ValueError, match="free"):
         Field(2, 2, kinds, start=2)

@@ -10,7 +10,9 @@ from agri_gym.generators import random_irregular_field
 
 
 def serpentine(rows, cols):
-    return [r * cols + (c if r % 2 == 0 else cols - 1 - c) for r in range(rows) for c in range(cols)]
+    return [
+        r * cols + (c if r % 2 == 0 else cols - 1 - c) for r in range(rows) for c in range(cols)
+    ]
 
 
 def test_serpentine_is_the_paper_optimum(field_6x6):
