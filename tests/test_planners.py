@@ -1,7 +1,7 @@
 """The one planner test suite: every registered planner, held to the same contract.
 
-Parametrised over :func:`planners.available`. A planner whose module has not landed yet (or,
-for ``rl``, whose trained weights are missing) is skipped with the reason; nothing else is.
+Parametrised over :func:`planners.available`; no planner is skipped (a missing dependency or
+weights file is a failure, not a skip).
 
 Which planners take a time limit: ``ga`` (stops between generations), ``exact`` (CP-SAT's
 budget; Held-Karp on small fields is bounded by size), ``lkh`` (LKH's TIME_LIMIT / OR-Tools'
@@ -76,25 +76,9 @@ RING = Field.from_ascii("S..\n.#.\n...", name="ring-3x3")
 OBSTACLE_4X5 = Field.from_ascii("S...-\n.#...\n..#..\n.....", name="obstacle-4x5")
 
 
-#: Modules a planner needs beyond its own (qubo's local backend is the engine's client).
-EXTRA_MODULES = {"qubo": ("planners.engine.client",)}
-
-
-def _modules(name: str) -> tuple[str, ...]:
-    return (planners._REGISTRY[name].split(":")[0], *EXTRA_MODULES.get(name, ()))
-
-
 def make(name: str, *, fast: bool = True, **overrides: Any) -> planners.Planner:
-    """Build a planner (fast settings unless ``fast=False``), skipping it while it can't exist."""
-    for module in _modules(name):
-        pytest.importorskip(module, reason=f"planner {name!r}: {module} has not landed yet")
-    params = {**(FAST[name] if fast else {}), **overrides}
-    try:
-        return planners.make(name, **params)
-    except ValueError as exc:
-        if name == "rl" and "weights" in str(exc).lower() and "weights" not in overrides:
-            pytest.skip(f"rl: no trained weights yet ({exc})")
-        raise
+    """Build a planner with the fast settings (unless ``fast=False``) plus ``overrides``."""
+    return planners.make(name, **{**(FAST[name] if fast else {}), **overrides})
 
 
 def brute_force_optimum(field: Field) -> float:
@@ -175,7 +159,7 @@ def test_time_limit_is_honoured(name: str) -> None:
 
 @pytest.mark.parametrize("name", ALL)
 def test_bad_parameters_raise_value_error(name: str) -> None:
-    make(name)  # skips while the planner has not landed
+    make(name)
     for params in BAD[name]:
         with pytest.raises(ValueError):
             planners.make(name, **params)

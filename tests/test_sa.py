@@ -1,0 +1,135 @@
+"""The SA baseline (planners.sa): dwave-samplers on the QUBO exported from the Amplify model."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+import planners
+from agri_gym import Field, score_tour
+from planners.qubo import build_formulation
+from planners.sa import SAPlanner, anneal_reads, default_beta_range
+
+FIELD_3X3 = Field.rectangle(3, 3)
+RING = Field.from_ascii("S..\n.#.\n...", name="ring-3x3")
+
+
+def test_sa_paper_settings_on_3x3() -> None:
+    planner = planners.make("sa")  # the paper's 1000 reads, seed 25
+    assert isinstance(planner, SAPlanner)
+    assert (planner.num_reads, planner.seed) == (1000, 25)
+    result = planner.plan(FIELD_3X3)
+    score = score_tour(FIELD_3X3, result.tour)
+    assert result.info["feasible"] is True and score.valid
+    assert score.flight_time_s == pytest.approx(8.0)
+    assert result.info["reads_done"] == 1000
+    assert 0 < result.info["feasible_fraction"] <= 1
+    assert 0 < result.solver_time_s <= result.wall_time_s
+    params = result.info["params"]
+    assert params["seed"] == 25 and params["num_reads"] == 1000 and params["num_sweeps"] == 1000
+
+
+def test_reported_energy_is_the_tours_qubo_energy() -> None:
+    """dwave's energy of the chosen sample = A * (flight time - m c), recomputed from the scorer."""
+    result = SAPlanner(num_reads=50).plan(RING, seed=4)
+    form = build_formulation(RING)
+    flight = score_tour(RING, result.tour).flight_time_s
+    assert flight == pytest.approx(7.0)
+    assert result.info["energy"] == pytest.approx(flight - form.tour_energy_offset(), abs=1e-9)
+    assert result.info["num_variables"] == 49
+
+
+def test_feasible_fraction_counts_decodable_reads() -> None:
+    form = build_formulation(Field.rectangle(3, 4))
+    qubo = form.penalty_qubo()
+    reads = anneal_reads(
+        qubo.to_bqm(), num_reads=40, num_sweeps=200, beta_range=(0.05, 5.0), seed=3
+    )
+    assert reads.samples.shape == (40, form.num_variables)
+    assert np.allclose(reads.energies, qubo.energies(reads.samples))
+    assert np.all(np.diff(reads.finish_s) >= 0)
+    feasible = [form.decode(x.reshape(form.size, form.size)) is not None for x in reads.samples]
+    result = SAPlanner(num_reads=40, num_sweeps=200, beta_range=(0.05, 5.0)).plan(
+        Field.rectangle(3, 4), seed=3
+    )
+    assert result.info["feasible_fraction"] == pytest.approx(np.mean(feasible))
+
+
+def test_same_seed_same_result() -> None:
+    a = SAPlanner(num_reads=30, num_sweeps=300).plan(RING, seed=11)
+    b = SAPlanner(num_reads=30, num_sweeps=300).plan(RING, seed=11)
+    assert a.tour == b.tour
+    assert a.info["feasible_fraction"] == b.info["feasible_fraction"]
+    assert a.info["best_energy"] == b.info["best_energy"]
+
+
+def test_default_beta_range_by_hand() -> None:
+    form = build_formulation(Field.rectangle(6, 6))
+    hot, cold = default_beta_range(form)
+    # lambda = 1, A = 1, shortest leg 1 s, longest sqrt(50) s shifted by 1 s.
+    assert hot == pytest.approx(math.log(2) / (2 + math.sqrt(50) - 1))
+    assert cold == pytest.approx(math.log(100) / 0.1)
+
+
+def test_time_limit_stops_between_reads() -> None:
+    planner = SAPlanner(num_reads=1000)
+    field = Field.rectangle(5, 5)
+    planner.plan(FIELD_3X3, time_limit_s=0.2)  # imports and numba warm-up not counted
+    t0 = time.perf_counter()
+    result = planner.plan(field, seed=0, time_limit_s=0.5)
+    elapsed = time.perf_counter() - t0
+    assert 1 <= result.info["reads_done"] < 1000
+    assert elapsed < 0.5 * 1.1 + 0.1  # at most the first read past the budget
+
+
+def test_tabu_peer_mode() -> None:
+    result = SAPlanner(sampler="tabu", num_reads=2).plan(FIELD_3X3, seed=1, time_limit_s=0.2)
+    assert result.info["params"]["sampler"] == "tabu"
+    assert result.info["params"]["timeout_ms_per_read"] <= 100.0
+    assert score_tour(FIELD_3X3, result.tour).flight_time_s == pytest.approx(8.0)
+
+
+def test_paper_penalty_is_available() -> None:
+    result = SAPlanner(num_reads=20, penalty="paper").plan(FIELD_3X3, seed=2)
+    assert result.info["params"]["penalty"]["name"] == "paper"
+    assert result.info["params"]["penalty"]["lambda"] == 1.0
+    assert 0 <= result.info["feasible_fraction"] <= 1
+    if result.info["feasible"]:
+        assert score_tour(FIELD_3X3, result.tour).valid
+    else:
+        assert result.tour == ()
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        {"num_reads": 0},
+        {"num_reads": 2.5},
+        {"num_sweeps": -1},
+        {"sampler": "quantum"},
+        {"seed": -1},
+        {"penalty": "lagrange"},
+        {"penalty": 0.0},
+        {"beta_range": (5.0, 1.0)},
+        {"beta_range": (0.0, 1.0)},
+        {"beta_range": "hot"},
+        {"time_limit_s": 0},
+        {"max_targets": 0},
+    ],
+)
+def test_bad_parameters(params: dict) -> None:
+    with pytest.raises(ValueError):
+        SAPlanner(**params)
+
+
+def test_bad_plan_arguments() -> None:
+    planner = SAPlanner(num_reads=5)
+    with pytest.raises(ValueError, match="seed"):
+        planner.plan(RING, seed=-2)
+    with pytest.raises(ValueError, match="time_limit_s"):
+        planner.plan(RING, time_limit_s=-1.0)
+    with pytest.raises(ValueError, match="at most 144"):
+        planner.plan(Field.rectangle(13, 13))
