@@ -120,7 +120,17 @@ def anneal_reads(
     done = 0
     calls = 0
     sampling_s = 0.0  # annealing time of the earlier chunks, set-up excluded
+    setup_s = 0.0
     while done < num_reads:
+        # A new chunk costs dwave's set-up before its first read: start one only if the set-up
+        # and one more read both fit (otherwise the limit would be overrun by a whole chunk's
+        # start, not just by a read).
+        if (
+            deadline is not None
+            and calls
+            and time.perf_counter() + setup_s + stop.longest > deadline
+        ):
+            break
         size = num_reads if deadline is None else min(chunk, num_reads - done)
         sub_seed = seed
         if deadline is not None and seed is not None:
