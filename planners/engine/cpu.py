@@ -302,6 +302,30 @@ def _sweep(  # type: ignore[no-untyped-def]
                 e[r] += d
 
 
+@njit(cache=True, inline="always")
+def _track_best(r, e, x, best_e, best_x, best_chunk, chunk_id):  # type: ignore[no-untyped-def]
+    if e[r] < best_e[r] - 1e-9 * (1.0 + abs(best_e[r])):
+        best_e[r] = e[r]
+        best_x[r, :] = x[r, :]
+        best_chunk[r] = chunk_id
+
+
+@njit(cache=True, inline="always")
+def _exchange_temperatures(parity, order, ladder, e, beta_of, ex_rng):  # type: ignore[no-untyped-def]
+    """Replica exchange: swap temperatures between ladder neighbours (even or odd pairs)."""
+    n_chains, n_temps = order.shape
+    for c in range(n_chains):
+        for k in range(parity, n_temps - 1, 2):
+            r1 = order[c, k]
+            r2 = order[c, k + 1]
+            a = (ladder[k] - ladder[k + 1]) * (e[r1] - e[r2])
+            if a >= 0.0 or _uniform(ex_rng, 0) < np.exp(a):
+                order[c, k] = r2
+                order[c, k + 1] = r1
+                beta_of[r2] = ladder[k]
+                beta_of[r1] = ladder[k + 1]
+
+
 @njit(cache=True, parallel=True)
 def run_chunk(  # type: ignore[no-untyped-def]
     n_rounds,
@@ -348,7 +372,6 @@ def run_chunk(  # type: ignore[no-untyped-def]
     temperatures between neighbours on the ladder (states stay where they are).
     """
     n_rep = x.shape[0]
-    n_chains, n_temps = order.shape
     for rnd in range(n_rounds):
         for r in prange(n_rep):
             for _ in range(sweeps_per_round):
@@ -382,22 +405,9 @@ def run_chunk(  # type: ignore[no-untyped-def]
                     p_rev,
                     max_seg,
                 )
-                if e[r] < best_e[r] - 1e-9 * (1.0 + abs(best_e[r])):
-                    best_e[r] = e[r]
-                    best_x[r, :] = x[r, :]
-                    best_chunk[r] = chunk_id
+                _track_best(r, e, x, best_e, best_x, best_chunk, chunk_id)
         # The global round number, so the result does not depend on how rounds are chunked.
-        parity = (round0 + rnd) & 1
-        for c in range(n_chains):
-            for k in range(parity, n_temps - 1, 2):
-                r1 = order[c, k]
-                r2 = order[c, k + 1]
-                a = (ladder[k] - ladder[k + 1]) * (e[r1] - e[r2])
-                if a >= 0.0 or _uniform(ex_rng, 0) < np.exp(a):
-                    order[c, k] = r2
-                    order[c, k + 1] = r1
-                    beta_of[r2] = ladder[k]
-                    beta_of[r1] = ladder[k + 1]
+        _exchange_temperatures((round0 + rnd) & 1, order, ladder, e, beta_of, ex_rng)
 
 
 @njit(cache=True)
@@ -708,7 +718,6 @@ def run_chunk_dense(  # type: ignore[no-untyped-def]
 ):
     """Dense-mode twin of :func:`run_chunk` (same rounds, exchanges and best tracking)."""
     n_rep = x.shape[0]
-    n_chains, n_temps = order.shape
     for rnd in range(n_rounds):
         for r in prange(n_rep):
             for _ in range(sweeps_per_round):
@@ -741,22 +750,9 @@ def run_chunk_dense(  # type: ignore[no-untyped-def]
                     p_rev,
                     max_seg,
                 )
-                if e[r] < best_e[r] - 1e-9 * (1.0 + abs(best_e[r])):
-                    best_e[r] = e[r]
-                    best_x[r, :] = x[r, :]
-                    best_chunk[r] = chunk_id
+                _track_best(r, e, x, best_e, best_x, best_chunk, chunk_id)
         # The global round number, so the result does not depend on how rounds are chunked.
-        parity = (round0 + rnd) & 1
-        for c in range(n_chains):
-            for k in range(parity, n_temps - 1, 2):
-                r1 = order[c, k]
-                r2 = order[c, k + 1]
-                a = (ladder[k] - ladder[k + 1]) * (e[r1] - e[r2])
-                if a >= 0.0 or _uniform(ex_rng, 0) < np.exp(a):
-                    order[c, k] = r2
-                    order[c, k + 1] = r1
-                    beta_of[r2] = ladder[k]
-                    beta_of[r1] = ladder[k + 1]
+        _exchange_temperatures((round0 + rnd) & 1, order, ladder, e, beta_of, ex_rng)
 
 
 @njit(cache=True)
