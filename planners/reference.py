@@ -79,6 +79,17 @@ def _check_scale(value: object) -> float:
     return float(value)
 
 
+def _search_setup(
+    field: object, seed: object, time_limit_s: object, default_limit_s: float
+) -> tuple[Field, int | None, float, Stopwatch, np.ndarray, int]:
+    """Validated inputs, a started stopwatch, the travel times and the start's position."""
+    checked = _check_field(field)
+    limit = check_time_limit(time_limit_s, None) or default_limit_s
+    watch = Stopwatch()
+    start = int(checked.target_position[checked.start])
+    return checked, check_seed(seed), limit, watch, travel_time_matrix(checked), start
+
+
 def _default_limit(value: object) -> float:
     limit = check_time_limit(value, None)
     if limit is None:
@@ -289,12 +300,9 @@ class ExactPlanner:
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:
         """Solve to proven optimality (or the best tour found within the CP-SAT time limit)."""
-        field = _check_field(field)
-        seed = check_seed(seed)
-        limit = check_time_limit(time_limit_s, None) or self.time_limit_s
-        watch = Stopwatch()
-        times = travel_time_matrix(field)
-        start = int(field.target_position[field.start])
+        field, seed, limit, watch, times, start = _search_setup(
+            field, seed, time_limit_s, self.time_limit_s
+        )
         info: dict[str, Any] = {"params": _params(self)}
         if field.n_targets <= self.dp_max_targets:
             with watch.solver():
@@ -401,12 +409,9 @@ class LKHPlanner:
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:
         """Solve with LKH (seeded) or OR-Tools routing."""
-        field = _check_field(field)
-        seed = check_seed(seed)
-        limit = check_time_limit(time_limit_s, None) or self.time_limit_s
-        watch = Stopwatch()
-        times = travel_time_matrix(field)
-        start = int(field.target_position[field.start])
+        field, seed, limit, watch, times, start = _search_setup(
+            field, seed, time_limit_s, self.time_limit_s
+        )
         n = times.shape[0]
         info: dict[str, Any] = {"params": _params(self), "rounding_bound_s": (n - 1) / self.scale}
         if n <= 3:
