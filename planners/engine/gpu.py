@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,15 @@ from planners.engine.anneal import (
 from planners.engine.problem import QuboProblem
 
 __all__ = ["run_torch"]
+
+
+def _as_tensor(a: np.ndarray, dtype: Any = None, *, device: Any) -> Any:
+    """A contiguous copy of ``a`` on ``device`` (int64 unless ``dtype`` says otherwise)."""
+    import torch
+
+    return torch.as_tensor(
+        np.ascontiguousarray(a), dtype=torch.int64 if dtype is None else dtype, device=device
+    )
 
 
 def run_torch(
@@ -174,9 +184,7 @@ class _DenseKernel(_Kernel):
     ) -> None:
         import torch
 
-        def t(a: np.ndarray, dtype: Any = torch.int64) -> Any:
-            return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=device)
-
+        t = partial(_as_tensor, device=device)
         self.device, self.gen = device, gen
         self.problem = problem
         self.bm = packed.bm.tolist()
@@ -336,9 +344,7 @@ class _FieldKernel(_Kernel):
 
         from planners.engine import cpu
 
-        def t(a: np.ndarray, dtype: Any = torch.int64) -> Any:
-            return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=device)
-
+        t = partial(_as_tensor, device=device)
         self.device, self.gen = device, gen
         n = problem.n
         self.n = n
