@@ -70,18 +70,34 @@ def _positive_int(value: object, name: str) -> int:
     return int(value)
 
 
+MOTION_MODELS = ("paper", "stop-and-turn")
+
+
 @dataclass(frozen=True)
 class DroneSpec:
-    """The spraying UAV. Later issues extend it (battery, tank); defaults are the paper's.
+    """The spraying UAV. Defaults are the paper's (5 m/s, distance / speed).
 
     Attributes:
         speed_mps: cruise speed in metres per second (the paper's 5.0 m/s).
+        motion: how a path turns into flight time (:mod:`agri_gym.motion`): ``"paper"``
+            (distance / speed, no cost for turning) or ``"stop-and-turn"`` (the UAV stops at
+            every change of heading and flies each straight run rest to rest).
+        accel_mps2: acceleration and braking in m/s^2 (stop-and-turn only).
+        jerk_mps3: an optional jerk limit in m/s^3 (S-curve profile; stop-and-turn only).
     """
 
     speed_mps: float = 5.0
+    motion: str = "paper"
+    accel_mps2: float = 2.5
+    jerk_mps3: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "speed_mps", _positive_finite(self.speed_mps, "speed_mps"))
+        if self.motion not in MOTION_MODELS:
+            raise ValueError(f"motion must be one of {MOTION_MODELS}, got {self.motion!r}")
+        object.__setattr__(self, "accel_mps2", _positive_finite(self.accel_mps2, "accel_mps2"))
+        if self.jerk_mps3 is not None:
+            object.__setattr__(self, "jerk_mps3", _positive_finite(self.jerk_mps3, "jerk_mps3"))
 
 
 @dataclass(frozen=True)
@@ -96,6 +112,8 @@ class Field:
         cell_width_m: side of a square cell in metres (the paper's w_grid = 5 m).
         drone: the UAV flying the field.
         name: a label used in benchmark tables (optional).
+        georef: where the grid lies on Earth (:class:`agri_gym.geo.GeoRef`) for fields read
+            from a boundary file; ``None`` for drawn fields. Not part of equality.
     """
 
     rows: int
@@ -105,6 +123,7 @@ class Field:
     cell_width_m: float = 5.0
     drone: DroneSpec = field(default_factory=DroneSpec)
     name: str = ""
+    georef: object | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         rows = _positive_int(self.rows, "rows")
@@ -223,7 +242,14 @@ class Field:
     def with_drone(self, drone: DroneSpec) -> Field:
         """The same field flown by another drone."""
         return Field(
-            self.rows, self.cols, self.kinds, self.start, self.cell_width_m, drone, self.name
+            self.rows,
+            self.cols,
+            self.kinds,
+            self.start,
+            self.cell_width_m,
+            drone,
+            self.name,
+            self.georef,
         )
 
     # --------------------------------------------------------------------------- properties
@@ -283,6 +309,19 @@ class Field:
     def distance_matrix_m(self) -> np.ndarray:
         """Obstacle-aware flight distance in metres between targets, indexed like ``targets``."""
         return self._geometry.target_dist * self.cell_width_m
+
+    def leg_distances_m(self, a_cells: np.ndarray, b_cells: np.ndarray) -> np.ndarray:
+        """Obstacle-aware flight distance in metres of many legs at once.
+
+        ``a_cells`` and ``b_cells`` are equal-length arrays of *target* cells (row-major);
+        entry ``k`` is the distance of the leg ``a_cells[k] -> b_cells[k]``.
+        """
+        pos = self.target_position
+        pa = pos[np.asarray(a_cells, dtype=np.int64)]
+        pb = pos[np.asarray(b_cells, dtype=np.int64)]
+        if (pa < 0).any() or (pb < 0).any():
+            raise ValueError("leg_distances_m: every cell must be a target")
+        return self._dist[pa, pb] * self.cell_width_m
 
     def leg_waypoints_m(self, a: int, b: int) -> list[tuple[float, float]]:
         """The polyline (metres) flown from target cell ``a`` to target cell ``b``."""

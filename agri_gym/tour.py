@@ -123,7 +123,10 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
     cells = as_tour(tour)
     n = field.n_cells
     pos = field.target_position
-    arr = np.fromiter(cells, dtype=np.int64, count=len(cells))
+    try:
+        arr = np.fromiter(cells, dtype=np.int64, count=len(cells))
+    except OverflowError:  # entries beyond int64 are out of range whatever they are
+        arr = np.fromiter((c if 0 <= c < n else -1 for c in cells), np.int64, len(cells))
     problems: list[str] = []
 
     in_range_mask = (arr >= 0) & (arr < n)
@@ -136,7 +139,7 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
     elif cells[0] != field.start:
         problems.append(f"tour starts at cell {cells[0]}, not at the start cell {field.start}")
     if not all_targets:
-        out_of_range = arr[~in_range_mask].tolist()
+        out_of_range = [c for c in cells if not 0 <= c < n]
         nofly = in_range[kinds == CellKind.NOFLY].tolist()
         free = in_range[kinds == CellKind.FREE].tolist()
         if out_of_range:
@@ -159,8 +162,7 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
 
     if len(cells) >= 2:
         if all_targets:
-            idx = pos[arr]
-            legs = travel_time_matrix(field)[idx[:-1], idx[1:]]
+            legs = field.leg_distances_m(arr[:-1], arr[1:]) / field.drone.speed_mps
         else:
             legs = np.array([leg_time_s(field, a, b) for a, b in itertools.pairwise(cells)])
         flight_time = float(legs.sum())
