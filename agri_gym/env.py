@@ -2,57 +2,164 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, SupportsFloat
+import math
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, SupportsFloat, overload
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agri_gym.field import CellKind, DroneSpec, Field
+from agri_gym.field import DroneSpec, Field
+from agri_gym.observe import (
+    CHANNELS,
+    N_CHANNELS,
+    SUMMARY_CHANNELS,
+    CanvasObserver,
+    WindowObserver,
+)
 from agri_gym.tour import travel_time_matrix
 
-__all__ = ["N_CHANNELS", "AgriSprayEnv", "replay"]
+__all__ = [
+    "CHANNELS",
+    "DENSE_LIMIT",
+    "N_CHANNELS",
+    "OBSERVATION_MODES",
+    "SUMMARY_CHANNELS",
+    "AgriSprayEnv",
+    "TourView",
+    "replay",
+]
 
-#: Observation channels, in order.
-CHANNELS = ("uncovered", "covered", "uav", "nofly", "in_field", "leg_time")
-N_CHANNELS = len(CHANNELS)
+OBSERVATION_MODES = ("canvas", "window")
+#: Up to this many targets the env keeps the dense travel-time matrix (8 MB at 1,024 targets);
+#: beyond, leg times come from ``field.leg_distances_m`` when needed.
+DENSE_LIMIT = 1024
 
 FieldGenerator = Callable[[np.random.Generator], Field]
 
 
-class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
+class TourView(Sequence[int]):
+    """An immutable snapshot of the tour so far, made in O(1) per step.
+
+    The env's tour list is append-only within an episode (reset starts a new list), so a view
+    of its first ``n`` entries never changes. Compares equal to the tuple of the same cells.
+    """
+
+    __slots__ = ("_cells", "_n")
+
+    def __init__(self, cells: list[int], n: int) -> None:
+        self._cells = cells
+        self._n = n
+
+    def __len__(self) -> int:
+        return self._n
+
+    @overload
+    def __getitem__(self, index: int) -> int: ...
+    @overload
+    def __getitem__(self, index: slice) -> tuple[int, ...]: ...
+    def __getitem__(self, index: int | slice) -> int | tuple[int, ...]:
+        if isinstance(index, slice):
+            return tuple(self._cells[: self._n][index])
+        if not -self._n <= index < self._n:
+            raise IndexError("tour index out of range")
+        return self._cells[index % self._n]
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self._cells[: self._n])
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, TourView):
+            other = tuple(other)
+        if isinstance(other, (tuple, list)):
+            return len(other) == self._n and tuple(self) == tuple(other)
+        return NotImplemented
+
+    def __hash__(self) -> int:
+        return hash(tuple(self))
+
+    def __repr__(self) -> str:
+        return f"TourView({tuple(self)!r})"
+
+
+def _as_action(action: Any) -> int | None:
+    """The integer in ``action``, or None when it is not an integer (an invalid action)."""
+    if isinstance(action, (bool, np.bool_)):
+        return None
+    if isinstance(action, int):
+        return action
+    if isinstance(action, np.integer):
+        return int(action)
+    if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
+        return int(action)
+    return None
+
+
+class AgriSprayEnv(gym.Env[Any, np.int64]):
     """Cover every target cell of a grid-mapped field with a spraying UAV, in the least time.
 
     ## Description
     The field is a grid of square cells (targets to spray, free cells that may be flown over,
     no-fly obstacles) with a start cell, after Hirahara & Li's UAV spraying problem. The UAV
     starts on the start cell (already sprayed) and at each step chooses the next target to fly
-    to; it flies the shortest obstacle-avoiding path there. Flight times come from the one
-    scorer, :func:`agri_gym.score_tour`, so an episode's return is exactly minus the tour's
-    flight time.
+    to; it flies the shortest obstacle-avoiding path there. Leg times are the scorer's
+    (obstacle-aware distance / speed, as :func:`agri_gym.score_tour` sums them), so an
+    episode's return is minus the tour's flight time. Fields from 3x3 to 100x100 cells and
+    beyond: no per-step work grows with the field in Python (see *Cost at scale*).
 
     ## Action Space
     ``Discrete(H * W)`` where ``(H, W)`` is the canvas (by default the field's own
     ``rows x cols``, so the action is the row-major cell index). Action ``a`` means canvas cell
     ``divmod(a, W)``; the field is anchored at the canvas's top-left corner. Valid actions are
     the targets not yet covered: :meth:`action_masks` (sb3-contrib's convention) and
-    ``info["action_mask"]`` give them. An invalid action (covered, free, no-fly, outside the
-    field) leaves the UAV where it is, costs ``invalid_action_penalty_s`` and is counted in
-    ``info["invalid_actions"]``. The env never raises on an action in the space.
+    ``info["action_mask"]`` give them. An invalid action leaves the UAV where it is, costs
+    ``invalid_action_penalty_s`` and is counted in ``info["invalid_actions"]``: a covered,
+    free, no-fly or padding cell, an integer outside the space, and anything that is not an
+    integer (``1.5``, ``None``, ``"3"``, ``True``, an array of shape ``(2,)``): never a silent
+    cast, never an exception. A Python int, a numpy integer scalar or a 0-d integer array is an
+    integer action.
 
     ## Observation Space
-    ``Box(0, 1, (6, H, W), float32)``, channels first, so it feeds a CNN directly and an MLP
-    after flattening. Channels: 0 uncovered targets, 1 covered targets, 2 the UAV's cell,
+    ``observation="canvas"`` (default): ``Box(0, 1, (6, H, W), float32)``, channels first.
+    Channels (:data:`CHANNELS`): 0 uncovered targets, 1 covered targets, 2 the UAV's cell,
     3 no-fly cells, 4 cells inside the field (zero on the canvas padding), 5 the flight time
-    from the UAV to each uncovered target divided by the field's longest leg. A field smaller
-    than the canvas is zero-padded (``in_field`` tells the padding apart).
+    from the UAV to each uncovered target divided by the longest leg (an upper bound of it
+    above :data:`DENSE_LIMIT` targets: twice the longest leg from the start). A field smaller
+    than the canvas is zero-padded.
+
+    ``observation="window"`` (for big fields): a ``Dict`` of
+
+    * ``"window"``: ``Box(0, 1, (6, K, K), float32)``, the same six channels on the ``K x K``
+      cells centred on the UAV (``window=K``, odd, default 15). Beyond the field edge
+      ``nofly`` is 1 and ``in_field`` 0 (the geofence). ``leg_time`` is divided by the time to
+      fly the window's diagonal (``K * w * sqrt(2) / v``) and clipped to 1.
+    * ``"summary"``: ``Box(0, 1, (4, S, S), float32)``, the whole field pooled into
+      ``summary=(S, S)`` blocks (default 8 x 8): per block the share of its cells that are
+      uncovered targets, no-fly, inside the field, and a one-hot of the UAV's block
+      (:data:`SUMMARY_CHANNELS`).
+    * ``"heading"``: ``Box(-1, 1, (2,), float32)``, the unit direction ``(dx, dy)`` (x along
+      the columns, y along the rows) in which the UAV arrived at its cell on the last move:
+      the last segment of the flown polyline, so an obstacle detour's last bend counts. Zero
+      before the first move. This is what a stop-and-turn motion model needs to price a turn.
+    * ``"position"``: ``Box(0, 1, (2,), float32)``, the UAV's (row, col) over (rows, cols).
+    * ``"coverage"``: ``Box(0, 1, (1,), float32)``, the share of targets covered.
+
+    Later state (tank, battery: sorties) joins as further ``Dict`` keys.
+
+    ## Cost at scale
+    Per observation on a 100x100 field (10,000 cells), measured by ``scripts/bench_env.py``
+    (docs/env.md has the table): the canvas is 240,000 bytes and its ``leg_time`` channel needs
+    the flight time to every uncovered target at every step (one row of legs, from
+    ``field.leg_distances_m`` above :data:`DENSE_LIMIT` targets); the window is 6,588 bytes
+    (5,400 window + 1,024 summary + 20 vectors + keys) and needs the legs to at most ``K * K``
+    cells.
 
     ## Rewards
-    Minus the flight time of each leg in seconds (the scorer's leg time), so the undiscounted
-    return of a complete episode is ``-score_tour(field, tour).flight_time_s``. An invalid
-    action gives ``-invalid_action_penalty_s`` (by default the field's longest leg, so it is
-    never cheaper than a valid move).
+    Minus the flight time of each leg in seconds, so the undiscounted return of a complete
+    episode is ``-score_tour(field, tour).flight_time_s``. An invalid action gives
+    ``-invalid_action_penalty_s`` (by default the longest leg, or its upper bound above
+    :data:`DENSE_LIMIT` targets, so it is never cheaper than a valid move).
 
     ## Starting State
     The UAV at the start cell, which counts as covered. With ``field_generator`` set, every
@@ -65,16 +172,19 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
     ## Arguments
     ``field`` (a :class:`Field`) or ``rows``, ``cols``, ``cell_width_m``, ``speed``, ``start``
     (a rectangle; the default is the paper's 6x6 from (0, 0)); ``canvas=(H, W)`` to fix the
-    observation and action size across fields; ``field_generator`` (``rng -> Field``) to draw a
-    new field at every reset; ``max_episode_steps``; ``invalid_action_penalty_s``;
-    ``render_mode`` in ``"rgb_array"``, ``"human"``, ``"ansi"``.
+    action (and canvas observation) size across fields; ``field_generator`` (``rng -> Field``)
+    to draw a new field at every reset; ``observation`` (``"canvas"`` or ``"window"``),
+    ``window`` (odd K), ``summary`` ((S, S)); ``max_episode_steps``;
+    ``invalid_action_penalty_s``; ``render_mode`` in ``"rgb_array"``, ``"human"``, ``"ansi"``.
 
     ## Info
-    ``action_mask``, ``flight_time_s`` (so far), ``coverage``, ``tour`` (so far, a tuple),
-    ``invalid_actions``, ``field`` (the current :class:`Field`).
+    ``action_mask``, ``flight_time_s`` (so far), ``coverage``, ``tour`` (so far, a
+    :class:`TourView`: equal to the tuple of cells, O(1) per step), ``invalid_actions``,
+    ``invalid_action`` (this step's), ``heading`` (as in the window observation), ``field``.
 
     ## Version History
-    * v0: initial version.
+    * v0: initial version; the ``window`` observation, non-integer actions as invalid actions
+      and fields of any size were added without changing the default observation.
     """
 
     metadata = {"render_modes": ["rgb_array", "human", "ansi"], "render_fps": 4}  # noqa: RUF012
@@ -90,6 +200,9 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
         start: tuple[int, int] = (0, 0),
         canvas: tuple[int, int] | None = None,
         field_generator: FieldGenerator | None = None,
+        observation: str = "canvas",
+        window: int = 15,
+        summary: tuple[int, int] = (8, 8),
         max_episode_steps: int | None = None,
         invalid_action_penalty_s: float | None = None,
         render_mode: str | None = None,
@@ -106,12 +219,12 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
             if field_generator is not None:
                 raise ValueError("a field_generator needs a fixed canvas=(H, W)")
             canvas = (field.rows, field.cols)
-        try:
-            canvas_h, canvas_w = (int(v) for v in canvas)
-        except (TypeError, ValueError):
-            raise ValueError(f"canvas must be a (rows, cols) pair, got {canvas!r}") from None
-        if canvas_h <= 0 or canvas_w <= 0:
-            raise ValueError(f"canvas sizes must be positive, got {canvas!r}")
+        canvas_h, canvas_w = _pair(canvas, "canvas")
+        if observation not in OBSERVATION_MODES:
+            raise ValueError(f"observation must be one of {OBSERVATION_MODES}, got {observation!r}")
+        if isinstance(window, bool) or not isinstance(window, int) or window < 1 or window % 2 == 0:
+            raise ValueError(f"window must be a positive odd int, got {window!r}")
+        summary_h, summary_w = _pair(summary, "summary")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
@@ -132,14 +245,20 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
                     f"got {invalid_action_penalty_s!r}"
                 )
         self.canvas = (canvas_h, canvas_w)
+        self.observation_mode = observation
+        self.window = window
+        self.summary = (summary_h, summary_w)
         self.field_generator = field_generator
         self.max_episode_steps = max_episode_steps
         self._penalty_arg = invalid_action_penalty_s
         self.render_mode = render_mode
         self.action_space = spaces.Discrete(canvas_h * canvas_w)
-        self.observation_space = spaces.Box(
-            0.0, 1.0, shape=(N_CHANNELS, canvas_h, canvas_w), dtype=np.float32
+        self._observer: CanvasObserver | WindowObserver = (
+            CanvasObserver(self.canvas)
+            if observation == "canvas"
+            else WindowObserver(window, self.summary)
         )
+        self.observation_space: spaces.Space[Any] = self._observer.space
         self._renderer: Any = None
         self._set_field(field)
         self._reset_state()
@@ -152,8 +271,18 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
                 f"field {field.rows}x{field.cols} does not fit the {canvas_h}x{canvas_w} canvas"
             )
         self.field = field
-        self._times = travel_time_matrix(field)
-        self._max_leg = float(self._times.max()) if field.n_targets > 1 else 1.0
+        self._speed = field.drone.speed_mps
+        targets = np.asarray(field.targets, dtype=np.int64)
+        self._targets = targets
+        start_pos = int(field.target_position[field.start])
+        if field.n_targets <= DENSE_LIMIT:
+            self._times: np.ndarray | None = travel_time_matrix(field)
+            self._max_leg = float(self._times.max()) if field.n_targets > 1 else 1.0
+        else:
+            # Every leg a-b is at most a-start + start-b (triangle inequality): a bound on the
+            # longest leg from one row of legs instead of the whole matrix.
+            self._times = None
+            self._max_leg = 2.0 * float(self._leg_times(start_pos, np.arange(targets.size)).max())
         if self._max_leg <= 0:
             self._max_leg = 1.0
         self.invalid_action_penalty_s = (
@@ -164,14 +293,24 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
         self._canvas_of_cell = (r * canvas_w + c).astype(np.int64)
         self._cell_of_canvas = np.full(canvas_h * canvas_w, -1, dtype=np.int64)
         self._cell_of_canvas[self._canvas_of_cell] = np.arange(field.n_cells)
-        self._target_canvas = self._canvas_of_cell[field.targets]
+        self._target_canvas = self._canvas_of_cell[targets]
         self._target_pos_of_canvas = np.full(canvas_h * canvas_w, -1, dtype=np.int64)
         self._target_pos_of_canvas[self._target_canvas] = np.arange(field.n_targets)
-        base = np.zeros((N_CHANNELS, canvas_h * canvas_w), dtype=np.float32)
-        kinds = np.asarray(field.kind_grid).ravel()
-        base[3, self._canvas_of_cell[kinds == CellKind.NOFLY]] = 1.0
-        base[4, self._canvas_of_cell] = 1.0
-        self._base_obs = base
+        self._t_row, self._t_col = (v.tolist() for v in np.divmod(targets, field.cols))
+        self._observer.set_field(self)
+
+    def _leg_times(self, pos: int | np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """Flight times (s) of the legs from target position(s) ``pos`` to ``positions``."""
+        if self._times is not None:
+            return self._times[pos, positions]
+        b = self._targets[positions]
+        a = (
+            self._targets[pos]
+            if isinstance(pos, np.ndarray)
+            else np.full(b.size, self._targets[pos])
+        )
+        # the scorer's leg time (score_tour: leg_distances_m / speed), leg for leg
+        return self.field.leg_distances_m(a, b) / self._speed
 
     def _reset_state(self) -> None:
         fld = self.field
@@ -184,24 +323,18 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
         self._flight_time = 0.0
         self._steps = 0
         self._invalid = 0
-        # The observation is kept up to date in place (cheaper than rebuilding it every step).
-        obs = self._base_obs.copy()
-        obs[0, self._target_canvas] = 1.0
-        obs[0, self._target_canvas[start_pos]] = 0.0
-        obs[1, self._target_canvas[start_pos]] = 1.0
-        obs[2, self._target_canvas[start_pos]] = 1.0
-        self._obs_buf = obs
-        self._update_leg_channel()
-
-    def _update_leg_channel(self) -> None:
-        self._obs_buf[5, self._target_canvas] = (
-            self._times[self._current_pos] * self._uncovered / self._max_leg
-        )
+        self._last_invalid = False
+        self._heading = np.zeros(2, dtype=np.float32)
+        self._mask = np.zeros(self._target_pos_of_canvas.size, dtype=np.bool_)
+        self._mask[self._target_canvas] = True
+        self._mask[self._target_canvas[start_pos]] = False
+        self._observer.reset(self)
+        self._obs_legs = self._leg_times(start_pos, self._observer.needed(self))
 
     # ------------------------------------------------------------------------------ gym API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
+    ) -> tuple[Any, dict[str, Any]]:
         """Start a new episode (drawing a new field when a generator is set)."""
         super().reset(seed=seed)
         if self.field_generator is not None:
@@ -211,26 +344,21 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
             self.render()
         return self._obs(), self._info()
 
-    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Fly to the canvas cell ``action`` (see the class docstring)."""
-        a = int(action)
-        pos = int(self._target_pos_of_canvas[a]) if 0 <= a < self._target_pos_of_canvas.size else -1
+        a = _as_action(action)
+        pos = (
+            int(self._target_pos_of_canvas[a])
+            if a is not None and 0 <= a < self._target_pos_of_canvas.size
+            else -1
+        )
         if pos >= 0 and self._uncovered[pos]:
-            reward = -float(self._times[self._current_pos, pos])
-            self._flight_time -= reward
-            self._uncovered[pos] = False
-            self._n_uncovered -= 1
-            obs = self._obs_buf
-            obs[2, self._target_canvas[self._current_pos]] = 0.0
-            obs[0, a] = 0.0
-            obs[1, a] = 1.0
-            obs[2, a] = 1.0
-            self._current_pos = pos
-            self._update_leg_channel()
-            self._tour.append(int(self.field.targets[pos]))
+            reward = -self._fly(pos, a)  # type: ignore[arg-type]
+            self._last_invalid = False
         else:
             reward = -self.invalid_action_penalty_s
             self._invalid += 1
+            self._last_invalid = True
         self._steps += 1
         terminated = self._n_uncovered == 0
         truncated = not terminated and self._steps >= self.max_episode_steps
@@ -238,22 +366,56 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
             self.render()
         return self._obs(), reward, terminated, truncated, self._info()
 
+    def _fly(self, pos: int, action: int) -> float:
+        prev = self._current_pos
+        self._uncovered[pos] = False
+        self._n_uncovered -= 1
+        self._mask[action] = False
+        self._current_pos = pos
+        self._tour.append(int(self._targets[pos]))
+        self._observer.moved(self, prev, pos)
+        # the step's leg and the legs the next observation shows: one geometry call
+        need = self._observer.needed(self)
+        a = np.full(need.size + 1, pos, dtype=np.int64)
+        a[0] = prev
+        b = np.empty(need.size + 1, dtype=np.int64)
+        b[0] = pos
+        b[1:] = need
+        legs = self._leg_times(a, b)
+        leg = float(legs[0])
+        self._obs_legs = legs[1:]
+        self._flight_time += leg
+        self._set_heading(prev, pos, leg)
+        return leg
+
+    def _set_heading(self, prev: int, pos: int, leg_s: float) -> None:
+        dx = self._t_col[pos] - self._t_col[prev]
+        dy = self._t_row[pos] - self._t_row[prev]
+        straight = math.hypot(dx, dy) * self.field.cell_width_m / self._speed
+        if leg_s > straight * (1 + 1e-9) + 1e-12:  # a detour: arrival along its last segment
+            pts = self.field.leg_waypoints_m(int(self._targets[prev]), int(self._targets[pos]))
+            (x0, y0), (x1, y1) = pts[-2], pts[-1]
+            dx, dy = x1 - x0, y1 - y0  # type: ignore[assignment]
+        norm = math.hypot(dx, dy)
+        self._heading[0] = dx / norm
+        self._heading[1] = dy / norm
+
     def action_masks(self) -> np.ndarray:
         """Boolean mask over the action space: the targets not yet covered."""
-        mask = np.zeros(self._target_pos_of_canvas.size, dtype=np.bool_)
-        mask[self._target_canvas[self._uncovered]] = True
-        return mask
+        return self._mask.copy()
 
-    def _obs(self) -> np.ndarray:
-        return self._obs_buf.reshape(self.observation_space.shape).copy()
+    def _obs(self) -> Any:
+        return self._observer.observe(self, self._obs_legs)
 
     def _info(self) -> dict[str, Any]:
         return {
-            "action_mask": self.action_masks(),
+            "action_mask": self._mask.copy(),
             "flight_time_s": self._flight_time,
             "coverage": 1.0 - self._n_uncovered / self.field.n_targets,
-            "tour": tuple(self._tour),
+            "tour": TourView(self._tour, len(self._tour)),
             "invalid_actions": self._invalid,
+            "invalid_action": self._last_invalid,
+            "heading": (float(self._heading[0]), float(self._heading[1])),
             "field": self.field,
         }
 
@@ -297,6 +459,16 @@ class AgriSprayEnv(gym.Env[np.ndarray, np.int64]):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def _pair(value: Any, name: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (rows, cols) pair, got {value!r}") from None
+    if h <= 0 or w <= 0:
+        raise ValueError(f"{name} sizes must be positive, got {value!r}")
+    return h, w
 
 
 def replay(env: gym.Env[Any, Any], tour: Any, *, seed: int | None = None) -> float:

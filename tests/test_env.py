@@ -214,3 +214,263 @@ def test_out_of_space_actions_never_raise():
     env.reset(seed=0)
     _, reward, *_ = env.step(10_000)
     assert reward == -env.invalid_action_penalty_s
+
+
+# ------------------------------------------------------------------ fields at scale, new modes
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"observation": "window"},
+        {"observation": "window", "window": 5, "summary": (2, 3)},
+    ],
+)
+def test_check_env_window_mode(kwargs, ring_field):
+    check_env(gym.make("AgriSpray-v0", **kwargs).unwrapped, skip_render_check=True)
+    check_env(
+        gym.make("AgriSpray-v0", field=ring_field, **kwargs).unwrapped, skip_render_check=True
+    )
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"min_size": 4, "max_size": 10, "canvas": (10, 10)},
+        {"rows": (3, 5), "cols": (6, 9), "canvas": (5, 9), "observation": "window"},
+    ],
+)
+def test_check_env_random_sizes(kwargs):
+    env = gym.make("AgriSprayRandom-v0", **kwargs)
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_sb3_accepts_the_window_dict():
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    sb3_check_env(gym.make("AgriSpray-v0", observation="window").unwrapped, warn=False)
+
+
+def test_random_variant_draws_from_a_size_range():
+    env = gym.make("AgriSprayRandom-v0", rows=(4, 7), cols=(9, 12), canvas=(7, 12))
+    env.reset(seed=0)
+    drawn = []
+    for _ in range(12):
+        env.reset()
+        drawn.append(env.unwrapped.field)
+    assert all(4 <= f.rows <= 7 and 9 <= f.cols <= 12 for f in drawn)
+    assert len({(f.rows, f.cols) for f in drawn}) > 1
+    assert env.action_space.n == 7 * 12
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"min_size": 2, "max_size": 9}, "canvas"),
+        ({"min_size": 5, "max_size": 4}, "min <= max"),
+        ({"rows": (0, 3)}, "rows"),
+        ({"cols": "wide"}, "cols"),
+        ({"fields": "fractal"}, "fields"),
+    ],
+)
+def test_random_variant_bad_sizes(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("AgriSprayRandom-v0", **kwargs)
+
+
+def test_random_variant_default_is_todays_distribution():
+    from agri_gym.generators import random_field
+
+    env = gym.make("AgriSprayRandom-v0").unwrapped
+    env.reset(seed=11)
+    expected = random_field(np.random.default_rng(11), max_rows=8, max_cols=8)
+    # same generator, same draws: the env's np_random is seeded like default_rng(11)
+    assert env.field.kinds == expected.kinds and env.field.start == expected.start
+
+
+@pytest.mark.slow
+def test_random_variant_big_fields():
+    env = gym.make(
+        "AgriSprayRandom-v0", min_size=20, max_size=50, canvas=(50, 50), observation="window"
+    )
+    env.reset(seed=0)
+    assert 20 <= env.unwrapped.field.rows <= 50
+
+
+BAD_ACTIONS = [1.5, 1.0, None, "3", True, np.float64(1.0), np.array([1, 2]), [1], (1,), object()]
+
+
+@pytest.mark.parametrize("bad", BAD_ACTIONS, ids=repr)
+@pytest.mark.parametrize("observation", ["canvas", "window"])
+def test_non_integer_actions_are_invalid_actions(bad, observation):
+    env = gym.make("AgriSpray-v0", observation=observation).unwrapped
+    env.reset(seed=0)
+    _, reward, terminated, truncated, info = env.step(bad)
+    assert reward == -env.invalid_action_penalty_s
+    assert info["tour"] == (0,) and info["invalid_actions"] == 1 and info["invalid_action"]
+    assert not terminated and not truncated
+
+
+@pytest.mark.parametrize("good", [1, np.int64(1), np.int32(1), np.uint8(1), np.array(1)], ids=repr)
+def test_integer_actions_of_any_integer_type_fly(good):
+    env = AgriSprayEnv()
+    env.reset(seed=0)
+    _, reward, *_, info = env.step(good)
+    assert info["tour"] == (0, 1) and reward == pytest.approx(-1.0)
+    assert not info["invalid_action"] and info["invalid_actions"] == 0
+
+
+def test_huge_and_negative_integers_are_invalid():
+    env = AgriSprayEnv()
+    env.reset(seed=0)
+    for bad in (-1, 36, 10**30, np.int64(-5)):
+        _, reward, *_, info = env.step(bad)
+        assert reward == -env.invalid_action_penalty_s and info["tour"] == (0,)
+    assert info["invalid_actions"] == 4
+
+
+def test_window_observation_by_hand(ring_field):
+    env = AgriSprayEnv(ring_field, observation="window", window=3, summary=(1, 1))
+    obs, _ = env.reset(seed=0)
+    win = obs["window"]
+    assert win.shape == (6, 3, 3) and win.dtype == np.float32
+    # UAV at (0, 0): the window's top row and left column lie beyond the field edge
+    assert win[4].tolist() == [[0, 0, 0], [0, 1, 1], [0, 1, 1]]
+    assert win[3].tolist() == [[1, 1, 1], [1, 0, 0], [1, 0, 1]]  # geofence + no-fly centre
+    assert win[2].tolist() == [[0, 0, 0], [0, 1, 0], [0, 0, 0]]
+    assert win[1, 1, 1] == 1 and win[0].tolist() == [[0, 0, 0], [0, 0, 1], [0, 1, 0]]
+    norm = 3 * 5.0 * np.sqrt(2) / 5.0  # the window's diagonal flown at 5 m/s
+    assert win[5, 1, 2] == pytest.approx(1.0 / norm) and win[5, 2, 1] == pytest.approx(1 / norm)
+    assert win[5].sum() == pytest.approx(2 / norm)
+    # summary over one block: 7 of 9 cells are uncovered targets, 1 no-fly
+    assert obs["summary"][:, 0, 0] == pytest.approx([7 / 9, 1 / 9, 1, 1])
+    assert obs["heading"].tolist() == [0, 0] and obs["coverage"][0] == pytest.approx(1 / 8)
+    assert obs["position"].tolist() == [0, 0]
+    obs, *_ = env.step(env.cell_to_action(1))
+    assert obs["heading"].tolist() == [1, 0]
+    assert obs["summary"][0, 0, 0] == pytest.approx(6 / 9)
+    assert obs["position"] == pytest.approx([0, 1 / 3])
+    assert obs["window"][1].tolist() == [[0, 0, 0], [1, 1, 0], [0, 0, 0]]
+
+
+def test_heading_follows_the_last_segment_of_a_detour(ring_field):
+    env = AgriSprayEnv(ring_field, observation="window")
+    env.reset(seed=0)
+    env.step(env.cell_to_action(3))  # (0,0) -> (1,0): straight down
+    assert env.step(env.cell_to_action(3))[4]["heading"] == (0.0, 1.0)  # invalid: unchanged
+    *_, info = env.step(env.cell_to_action(5))  # (1,0) -> (1,2): around the no-fly centre
+    hx, hy = info["heading"]
+    assert hx == pytest.approx(np.sqrt(0.5)) and abs(hy) == pytest.approx(np.sqrt(0.5))
+
+
+def test_summary_pools_the_uncovered_targets():
+    fld = Field.rectangle(10, 7)
+    env = AgriSprayEnv(fld, observation="window", summary=(3, 2))
+    obs, info = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    block_cells = np.bincount(
+        ((np.arange(10) * 3 // 10)[:, None] * 2 + (np.arange(7) * 2 // 7)[None, :]).ravel()
+    )
+    for _ in range(30):
+        assert (obs["summary"][0].ravel() * block_cells).sum() == pytest.approx(
+            info["action_mask"].sum(), abs=1e-4
+        )
+        assert obs["summary"][3].sum() == 1
+        obs, _, _, _, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+
+
+@pytest.fixture
+def no_dense(monkeypatch):
+    """Take the big-field code path (legs from the geometry per step) on small fields."""
+    import agri_gym.env
+
+    monkeypatch.setattr(agri_gym.env, "DENSE_LIMIT", 0)
+
+
+@given(field_and_tour(), st.sampled_from(["canvas", "window"]))
+def test_replay_equals_score_in_every_mode(case, observation):
+    fld, tour = case
+    env = gym.make("AgriSpray-v0", field=fld, observation=observation)
+    assert replay(env, tour) == pytest.approx(-score_tour(fld, tour).flight_time_s, abs=1e-9)
+
+
+def test_big_field_path_matches_the_dense_path(no_dense):
+    fld = random_irregular_field(np.random.default_rng(4), 6, 7)
+    times = agri_gym.travel_time_matrix(fld)
+    for observation in ("canvas", "window"):
+        env = AgriSprayEnv(fld, observation=observation)
+        assert env._times is None
+        start = int(fld.target_position[fld.start])
+        assert env.invalid_action_penalty_s == pytest.approx(2 * times[start].max())
+        obs, _ = env.reset(seed=0)
+        if observation == "canvas":
+            expected = np.minimum(times[start] / (2 * times[start].max()), 1.0)
+            expected[start] = 0.0
+            assert obs[5].ravel()[fld.targets] == pytest.approx(expected)
+        tour = (fld.start, *[int(c) for c in fld.targets if c != fld.start])
+        total = 0.0
+        for cell in tour[1:]:
+            _, reward, terminated, *_ = env.step(env.cell_to_action(cell))
+            total += reward
+        assert terminated and total == pytest.approx(-score_tour(fld, tour).flight_time_s)
+
+
+def test_window_leg_channel_matches_the_dense_path(ring_field, monkeypatch):
+    import agri_gym.env
+
+    dense = AgriSprayEnv(ring_field, observation="window")
+    monkeypatch.setattr(agri_gym.env, "DENSE_LIMIT", 0)
+    sparse = AgriSprayEnv(ring_field, observation="window")
+    for env in (dense, sparse):
+        env.reset(seed=0)
+    for cell in (1, 2, 5, 8):
+        a = dense.step(dense.cell_to_action(cell))
+        b = sparse.step(sparse.cell_to_action(cell))
+        assert a[1] == pytest.approx(b[1])
+        for key in a[0]:
+            assert np.allclose(a[0][key], b[0][key], atol=1e-6), key
+
+
+def test_rectangle_beyond_the_dense_limit_replays_exactly():
+    fld = Field.rectangle(40, 40)  # 1,600 targets: legs from the geometry, per step
+    tour = [r * 40 + (c if r % 2 == 0 else 39 - c) for r in range(40) for c in range(40)]
+    env = gym.make("AgriSpray-v0", field=fld, observation="window")
+    assert env.unwrapped._times is None
+    assert replay(env, tour) == pytest.approx(-score_tour(fld, tour).flight_time_s, abs=1e-9)
+    assert replay(env, tour) == pytest.approx(-1599.0)
+
+
+def test_masks_track_uncovered_in_window_mode(ring_field):
+    env = AgriSprayEnv(ring_field, observation="window")
+    _, info = env.reset(seed=0)
+    for cell in (1, 2, 5):
+        before = info["action_mask"].copy()
+        _, _, _, _, info = env.step(env.cell_to_action(cell))
+        after = info["action_mask"]
+        assert before[env.cell_to_action(cell)] and not after[env.cell_to_action(cell)]
+        assert (before ^ after).sum() == 1 and np.array_equal(after, env.action_masks())
+
+
+def test_tour_view_is_a_snapshot():
+    from agri_gym.env import TourView
+
+    cells = [0, 1, 2]
+    view = TourView(cells, 2)
+    cells.append(3)
+    assert view == (0, 1) and view == [0, 1] and view != (0, 1, 2) and len(view) == 2
+    assert view[-1] == 1 and view[:1] == (0,) and tuple(view) == (0, 1)
+    assert hash(view) == hash((0, 1)) and "TourView" in repr(view)
+    with pytest.raises(IndexError):
+        view[2]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"observation": "pixels"}, "observation"),
+        ({"observation": "window", "window": 4}, "window"),
+        ({"observation": "window", "window": 0}, "window"),
+        ({"observation": "window", "summary": (0, 2)}, "summary"),
+    ],
+)
+def test_window_bad_kwargs(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("AgriSpray-v0", **kwargs)
