@@ -5,7 +5,6 @@ Matplotlib is imported only by :class:`HumanWindow` and :func:`plot_tour`.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -14,7 +13,7 @@ import numpy as np
 
 from agri_gym.field import CellKind, Field
 
-__all__ = ["HumanWindow", "ansi", "plot_tour", "rgb_array"]
+__all__ = ["HumanWindow", "ansi", "auto_cell_px", "plot_tour", "rgb_array"]
 
 CELL_PX = 24
 _COLOURS = {
@@ -27,35 +26,70 @@ _PATH = (200, 30, 30)
 _START = (30, 60, 200)
 
 
-def _draw_line(img: np.ndarray, p0: tuple[float, float], p1: tuple[float, float]) -> None:
-    n = int(max(abs(p1[0] - p0[0]), abs(p1[1] - p0[1]))) + 1
-    xs = np.linspace(p0[0], p1[0], n).round().astype(int)
-    ys = np.linspace(p0[1], p1[1], n).round().astype(int)
+def _draw_segments(img: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> None:
+    """Draw many 3-pixel-wide segments at once; ``p0``, ``p1`` are (S, 2) pixel x, y."""
+    if not len(p0):
+        return
+    n = (np.abs(p1 - p0).max(axis=1)).astype(np.int64) + 1  # samples per segment
+    seg = np.repeat(np.arange(len(n)), n)
+    first = np.cumsum(n) - n
+    t = (np.arange(int(n.sum())) - first[seg]) / np.maximum(n[seg] - 1, 1)
+    pts = p0[seg] + t[:, None] * (p1 - p0)[seg]
+    xs, ys = pts[:, 0].round().astype(np.int64), pts[:, 1].round().astype(np.int64)
     h, w = img.shape[:2]
     for dx in (-1, 0, 1):
         for dy in (-1, 0, 1):
-            xx, yy = np.clip(xs + dx, 0, w - 1), np.clip(ys + dy, 0, h - 1)
-            img[yy, xx] = _PATH
+            img[np.clip(ys + dy, 0, h - 1), np.clip(xs + dx, 0, w - 1)] = _PATH
 
 
-def rgb_array(field: Field, tour: Sequence[int], cell_px: int = CELL_PX) -> np.ndarray:
-    """The field, its obstacles and the path flown so far as an ``(H, W, 3)`` uint8 image."""
+def _flown_segments(field: Field, tour: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The flown polyline of a tour's target legs as (S, 2) start and end points in metres."""
+    cells = np.array([c for c in tour if 0 <= c < field.n_cells], dtype=np.int64)
+    cells = cells[np.asarray(field.target_position)[cells] >= 0] if cells.size else cells
+    if cells.size < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    a, b = cells[:-1], cells[1:]
+    w = field.cell_width_m
+    ca = np.stack([a % field.cols + 0.5, a // field.cols + 0.5], axis=1) * w
+    cb = np.stack([b % field.cols + 0.5, b // field.cols + 0.5], axis=1) * w
+    straight = np.sqrt(((cb - ca) ** 2).sum(1))
+    # only a leg longer than its chord bends around an obstacle: ask for its polyline
+    detour = field.leg_distances_m(a, b) > straight * (1 + 1e-9) + 1e-9
+    p0, p1 = [ca[~detour]], [cb[~detour]]
+    for k in np.flatnonzero(detour):
+        pts = np.asarray(field.leg_waypoints_m(int(a[k]), int(b[k])), dtype=float)
+        p0.append(pts[:-1])
+        p1.append(pts[1:])
+    return np.concatenate(p0), np.concatenate(p1)
+
+
+def auto_cell_px(field: Field, max_px: int = 1200) -> int:
+    """Pixels per cell: 24, smaller for big fields so the frame stays within ``max_px``."""
+    return max(2, min(CELL_PX, max_px // max(field.rows, field.cols)))
+
+
+def rgb_array(field: Field, tour: Sequence[int], cell_px: int | None = None) -> np.ndarray:
+    """The field, its obstacles and the path flown so far as an ``(H, W, 3)`` uint8 image.
+
+    ``cell_px`` defaults to :func:`auto_cell_px` (24 up to 50 cells a side). Legs are drawn
+    in one vectorised pass, so a 100x100 field with a 10,000-cell tour renders in well under
+    a second.
+    """
+    cell_px = auto_cell_px(field) if cell_px is None else int(cell_px)
     grid = np.asarray(field.kind_grid)
     colours = np.zeros((field.rows, field.cols, 3), dtype=np.uint8)
     for kind, colour in _COLOURS.items():
         colours[grid == kind] = colour
-    for cell in tour:
-        if 0 <= cell < field.n_cells and field.kinds[cell] is CellKind.TARGET:
-            colours[divmod(cell, field.cols)] = _COVERED
+    cells = np.array([c for c in tour if 0 <= c < field.n_cells], dtype=np.int64)
+    if cells.size:
+        cells = cells[grid.ravel()[cells] == CellKind.TARGET]
+        colours.reshape(-1, 3)[cells] = _COVERED
     img = np.repeat(np.repeat(colours, cell_px, axis=0), cell_px, axis=1)
     img[::cell_px, :] = 255  # grid lines
     img[:, ::cell_px] = 255
     scale = cell_px / field.cell_width_m
-    targets = [c for c in tour if 0 <= c < field.n_cells and field.target_position[c] >= 0]
-    for a, b in itertools.pairwise(targets):
-        pts = field.leg_waypoints_m(a, b)
-        for p, q in itertools.pairwise(pts):
-            _draw_line(img, (p[0] * scale, p[1] * scale), (q[0] * scale, q[1] * scale))
+    p0, p1 = _flown_segments(field, tour)
+    _draw_segments(img, p0 * scale, p1 * scale)
     start_r, start_c = divmod(field.start, field.cols)
     inset = cell_px // 4
     img[
@@ -110,26 +144,32 @@ def plot_tour(
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
 
     w = field.cell_width_m
-    fig, ax = plt.subplots(figsize=(max(3.0, field.cols * 0.6), max(3.0, field.rows * 0.6)))
+    inch = min(0.6, 12.0 / max(field.rows, field.cols))  # big fields: at most 12 inches
+    fig, ax = plt.subplots(figsize=(max(3.0, field.cols * inch), max(3.0, field.rows * inch)))
     grid = np.asarray(field.kind_grid)
     colours = np.zeros((field.rows, field.cols, 3))
     for kind, colour in _COLOURS.items():
         colours[grid == kind] = np.array(colour) / 255.0
     ax.imshow(colours, extent=(0, field.cols * w, field.rows * w, 0))
     targets = [c for c in tour if 0 <= c < field.n_cells and field.target_position[c] >= 0]
-    for a, b in itertools.pairwise(targets):
-        pts = np.array(field.leg_waypoints_m(a, b))
-        ax.plot(pts[:, 0], pts[:, 1], color="tab:red", lw=1.5)
+    p0, p1 = _flown_segments(field, targets)
+    lw = 1.5 if max(field.rows, field.cols) <= 30 else 0.8
+    ax.add_collection(LineCollection(np.stack([p0, p1], axis=1), colors="tab:red", lw=lw))
     sx, sy = field.centre_m(field.start)
     ax.plot([sx], [sy], "o", color="tab:blue", ms=8, label="start")
     if targets:
         ex, ey = field.centre_m(targets[-1])
         ax.plot([ex], [ey], "s", color="black", ms=6, label="end")
-    ax.set_xticks(np.arange(0, field.cols * w + 1e-9, w))
-    ax.set_yticks(np.arange(0, field.rows * w + 1e-9, w))
-    ax.grid(True, color="white", lw=0.5)
+    if max(field.rows, field.cols) <= 50:  # cell grid lines; beyond, they'd hide the field
+        ax.set_xticks(np.arange(0, field.cols * w + 1e-9, w))
+        ax.set_yticks(np.arange(0, field.rows * w + 1e-9, w))
+        ax.grid(True, color="white", lw=0.5)
+    else:
+        ax.set_xticks([])
+        ax.set_yticks([])
     ax.tick_params(labelbottom=False, labelleft=False)
     ax.set_title(title or field.name)
     ax.legend(loc="upper right", fontsize="small")

@@ -474,3 +474,28 @@ def test_tour_view_is_a_snapshot():
 def test_window_bad_kwargs(kwargs, match):
     with pytest.raises(ValueError, match=match):
         gym.make("AgriSpray-v0", **kwargs)
+
+
+def test_rgb_array_draws_detours_and_scales_down_big_fields(ring_field):
+    from agri_gym import render
+
+    img = render.rgb_array(ring_field, [0, 3, 5])  # (1,0) -> (1,2) bends around the centre
+    red = (img == (200, 30, 30)).all(-1)
+    pts = ring_field.leg_waypoints_m(3, 5)
+    for x, y in pts[1:-1]:  # every bend point of the detour is on the drawn path
+        assert red[round(y / 5 * 24), round(x / 5 * 24)]
+    assert not red[36, 36]  # the straight chord through the no-fly centre is not drawn
+    big = Field.rectangle(60, 40)
+    tour = [r * 40 + (c if r % 2 == 0 else 39 - c) for r in range(60) for c in range(40)]
+    frame = render.rgb_array(big, tour)
+    assert render.auto_cell_px(big) == 20 and frame.shape == (1200, 800, 3)
+    assert (frame == (200, 30, 30)).all(-1).sum() > 60 * 40 * 20
+
+
+def test_plot_tour_of_a_big_field(tmp_path):
+    from agri_gym import render
+
+    big = Field.rectangle(60, 60)
+    tour = [r * 60 + (c if r % 2 == 0 else 59 - c) for r in range(60) for c in range(60)]
+    out = render.plot_tour(big, tour, tmp_path / "big.png", dpi=40)
+    assert out.stat().st_size > 1000
