@@ -157,7 +157,8 @@ def plot_tour(
     targets = [c for c in tour if 0 <= c < field.n_cells and field.target_position[c] >= 0]
     p0, p1 = _flown_segments(field, targets)
     lw = 1.5 if max(field.rows, field.cols) <= 30 else 0.8
-    ax.add_collection(LineCollection(np.stack([p0, p1], axis=1), colors="tab:red", lw=lw))
+    segments = list(np.stack([p0, p1], axis=1))
+    ax.add_collection(LineCollection(segments, colors="tab:red", lw=lw))
     sx, sy = field.centre_m(field.start)
     ax.plot([sx], [sy], "o", color="tab:blue", ms=8, label="start")
     if targets:
