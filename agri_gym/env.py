@@ -374,16 +374,22 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._current_pos = pos
         self._tour.append(int(self._targets[pos]))
         self._observer.moved(self, prev, pos)
-        # the step's leg and the legs the next observation shows: one geometry call
         need = self._observer.needed(self)
-        a = np.full(need.size + 1, pos, dtype=np.int64)
-        a[0] = prev
-        b = np.empty(need.size + 1, dtype=np.int64)
-        b[0] = pos
-        b[1:] = need
-        legs = self._leg_times(a, b)
-        leg = float(legs[0])
-        self._obs_legs = legs[1:]
+        if self._times is not None:
+            leg = float(self._times[prev, pos])
+            self._obs_legs = self._times[pos, need]
+        else:
+            # the step's leg and the legs the next observation shows: one geometry call
+            cells = self._targets
+            b = np.empty(need.size + 1, dtype=np.int64)
+            b[0] = cells[pos]
+            b[1:] = cells[need]
+            a = np.full(need.size + 1, b[0], dtype=np.int64)
+            a[0] = cells[prev]
+            # the scorer's leg time (score_tour: leg_distances_m / speed), leg for leg
+            legs = self.field.leg_distances_m(a, b) / self._speed
+            leg = float(legs[0])
+            self._obs_legs = legs[1:]
         self._flight_time += leg
         self._set_heading(prev, pos, leg)
         return leg

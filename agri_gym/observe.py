@@ -122,9 +122,10 @@ class WindowObserver:
         per_block = np.bincount(block, minlength=n_blocks).astype(np.float64)
         weight = np.where(per_block > 0, 1.0 / np.maximum(per_block, 1.0), 0.0)
         self._block_of_target = block[env._targets].tolist()
-        self._weight = weight.astype(np.float32)
+        self._weight = weight.tolist()
         self._targets_per_block = np.bincount(block[env._targets], minlength=n_blocks)
         summary = np.zeros((len(SUMMARY_CHANNELS), n_blocks), dtype=np.float32)
+        summary[0] = self._targets_per_block * weight
         summary[1] = np.bincount(block, weights=kinds.ravel() == CellKind.NOFLY, minlength=n_blocks)
         summary[1] *= weight
         summary[2] = per_block > 0
@@ -137,55 +138,58 @@ class WindowObserver:
         pad[0][self._inner] = np.asarray(env.field.kind_grid) == CellKind.TARGET
         self._pad = pad
         self._upos = self._upos_base.copy()
-        self._summ = self._summary_base.copy()
+        summ = self._summary_base.copy()
+        self._summ = summ.reshape(len(SUMMARY_CHANNELS), *self.summary)
+        self._summ_flat = summ  # a view: blocks are updated in place, one scalar per move
+        self._ucount = self._targets_per_block.tolist()
         start = env._current_pos
         r, c = env._t_row[start] + p, env._t_col[start] + p
         pad[0, r, c] = 0.0
         pad[1, r, c] = 1.0
+        pad[2, r, c] = 1.0
         self._upos[r, c] = -1
-        self._ucount = self._targets_per_block.astype(np.float32)
-        block = self._block_of_target[start]
-        self._ucount[block] -= 1.0
-        self._summ[3, block] = 1.0
+        self._cover_block(self._block_of_target[start])
+        summ[3, self._block_of_target[start]] = 1.0
+
+    def _cover_block(self, block: int) -> None:
+        # from the integer count, so the share never drifts by rounding
+        self._ucount[block] -= 1
+        self._summ_flat[0, block] = self._ucount[block] * self._weight[block]
 
     def moved(self, env: AgriSprayEnv, prev: int, pos: int) -> None:
         """The UAV flew from target position ``prev`` to ``pos`` (now covered)."""
         p = self.window // 2
         r, c = env._t_row[pos] + p, env._t_col[pos] + p
-        self._pad[0, r, c] = 0.0
-        self._pad[1, r, c] = 1.0
+        pad = self._pad
+        pad[0, r, c] = 0.0
+        pad[1, r, c] = 1.0
+        pad[2, r, c] = 1.0
+        pad[2, env._t_row[prev] + p, env._t_col[prev] + p] = 0.0
         self._upos[r, c] = -1
         block = self._block_of_target[pos]
-        self._ucount[block] -= 1.0
-        self._summ[3, self._block_of_target[prev]] = 0.0
-        self._summ[3, block] = 1.0
-
-    def _view(self, env: AgriSprayEnv) -> tuple[int, int, np.ndarray]:
-        pos = env._current_pos
-        return env._t_row[pos], env._t_col[pos], self._upos
+        self._cover_block(block)
+        self._summ_flat[3, self._block_of_target[prev]] = 0.0
+        self._summ_flat[3, block] = 1.0
 
     def needed(self, env: AgriSprayEnv) -> np.ndarray:
         """Uncovered target positions in the window, row-major."""
-        r, c, upos = self._view(env)
-        win = upos[r : r + self.window, c : c + self.window]
-        return win[win >= 0]
+        pos, k = env._current_pos, self.window
+        r, c = env._t_row[pos], env._t_col[pos]
+        win = self._upos[r : r + k, c : c + k]
+        self._sel = win >= 0  # kept for observe(): the state does not change in between
+        return win[self._sel]
 
     def observe(self, env: AgriSprayEnv, legs_s: np.ndarray) -> dict[str, Any]:
         """The observation, given the leg times to :meth:`needed`."""
-        k = self.window
-        r, c, upos = self._view(env)
+        pos, k = env._current_pos, self.window
+        r, c = env._t_row[pos], env._t_col[pos]
         win = self._pad[:, r : r + k, c : c + k].copy()
-        win[2, k // 2, k // 2] = 1.0
         if legs_s.size:
-            sel = upos[r : r + k, c : c + k] >= 0
-            win[5][sel] = np.minimum(legs_s / self._norm, 1.0)
-        summary = self._summ.copy()
-        np.multiply(self._ucount, self._weight, out=summary[0])
-        n_targets = env.field.n_targets
+            win[5][self._sel] = np.minimum(legs_s * (1.0 / self._norm), 1.0)
         return {
             "window": win,
-            "summary": summary.reshape(len(SUMMARY_CHANNELS), *self.summary),
+            "summary": self._summ.copy(),
             "heading": env._heading.copy(),
-            "position": np.array([r / self._rows, c / self._cols], dtype=np.float32),
-            "coverage": np.array([1.0 - env._n_uncovered / n_targets], dtype=np.float32),
+            "position": np.array((r / self._rows, c / self._cols), dtype=np.float32),
+            "coverage": np.array((1.0 - env._n_uncovered / env.field.n_targets,), np.float32),
         }
