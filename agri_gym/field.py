@@ -31,7 +31,13 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["CellKind", "DroneSpec", "Field"]
+from agri_gym.geometry import Geometry
+
+__all__ = ["MAX_CELLS", "CellKind", "DroneSpec", "Field"]
+
+#: The largest grid a Field accepts (a 100 ha field in 5 m cells is 40,000 cells). Checked
+#: before anything is allocated; a bigger grid would not fit the per-cell data in memory.
+MAX_CELLS = 4_000_000
 
 _EPS = 1e-9
 
@@ -128,6 +134,7 @@ class Field:
     def __post_init__(self) -> None:
         rows = _positive_int(self.rows, "rows")
         cols = _positive_int(self.cols, "cols")
+        _check_size(rows, cols)
         object.__setattr__(self, "rows", rows)
         object.__setattr__(self, "cols", cols)
         object.__setattr__(
@@ -135,10 +142,7 @@ class Field:
         )
         if not isinstance(self.drone, DroneSpec):
             raise ValueError(f"drone must be a DroneSpec, got {type(self.drone).__name__}")
-        try:
-            kinds = tuple(CellKind(int(k)) for k in self.kinds)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"kinds must be CellKind values (0, 1, 2): {exc}") from None
+        kinds = _as_kinds(self.kinds)
         if len(kinds) != rows * cols:
             raise ValueError(f"kinds has {len(kinds)} entries, expected rows*cols = {rows * cols}")
         object.__setattr__(self, "kinds", kinds)
@@ -153,12 +157,11 @@ class Field:
                 f"{kinds[start].name.lower()}, it must be a target cell"
             )
         object.__setattr__(self, "start", start)
-        start_row = self._dist[self._pos(start)]
-        unreachable = [int(t) for t in self.targets if not np.isfinite(start_row[self._pos(t)])]
-        if unreachable:
+        unreachable = _unreachable_targets(self.kind_grid, start)
+        if unreachable.size:
             cells = ", ".join(f"{t} (row {t // cols}, col {t % cols})" for t in unreachable[:8])
             raise ValueError(
-                f"{len(unreachable)} target cell(s) cannot be reached from the start without "
+                f"{unreachable.size} target cell(s) cannot be reached from the start without "
                 f"crossing no-fly cells: {cells}"
             )
 
@@ -176,6 +179,7 @@ class Field:
         """A full rectangle of targets, as in the paper (``start=(row, col)``)."""
         rows = _positive_int(rows, "rows")
         cols = _positive_int(cols, "cols")
+        _check_size(rows, cols)
         start_cell = _cell_from_rc(start, rows, cols)
         return cls(
             rows=rows,
@@ -261,7 +265,8 @@ class Field:
     @cached_property
     def kind_grid(self) -> np.ndarray:
         """The cell kinds as a ``(rows, cols)`` int8 array (a fresh read-only view)."""
-        grid = np.array([int(k) for k in self.kinds], dtype=np.int8).reshape(self.rows, self.cols)
+        grid = np.fromiter(self.kinds, dtype=np.int8, count=len(self.kinds))
+        grid = grid.reshape(self.rows, self.cols)
         grid.setflags(write=False)
         return grid
 
@@ -298,33 +303,76 @@ class Field:
         return ((c + 0.5) * self.cell_width_m, (r + 0.5) * self.cell_width_m)
 
     @cached_property
-    def _geometry(self) -> _Geometry:
-        return _Geometry.build(self)
+    def _geometry(self) -> Geometry:
+        return Geometry(self.kind_grid)
 
-    @property
+    @cached_property
     def _dist(self) -> np.ndarray:
-        return self._geometry.target_dist
+        dense = self._geometry.dense()
+        dense.setflags(write=False)
+        return dense
 
     @property
     def distance_matrix_m(self) -> np.ndarray:
-        """Obstacle-aware flight distance in metres between targets, indexed like ``targets``."""
-        return self._geometry.target_dist * self.cell_width_m
+        """Obstacle-aware flight distance in metres between targets, indexed like ``targets``.
+
+        Dense ``n x n`` float64: 8 n^2 bytes (0.8 GB at 10,000 targets), built on first use
+        (see :mod:`agri_gym.geometry` for its cost); prefer :meth:`leg_distances_m` and
+        :meth:`nearest_targets` on big fields.
+        """
+        return self._dist * self.cell_width_m
 
     def leg_distances_m(self, a_cells: np.ndarray, b_cells: np.ndarray) -> np.ndarray:
         """Obstacle-aware flight distance in metres of many legs at once.
 
         ``a_cells`` and ``b_cells`` are equal-length arrays of *target* cells (row-major);
-        entry ``k`` is the distance of the leg ``a_cells[k] -> b_cells[k]``.
+        entry ``k`` is the distance of the leg ``a_cells[k] -> b_cells[k]``. Needs no dense
+        matrix: each leg costs a walk along its segment, plus a search over the obstacle
+        corners both ends see when the straight line is blocked.
         """
+        a = np.asarray(a_cells, dtype=np.int64).ravel()
+        b = np.asarray(b_cells, dtype=np.int64).ravel()
+        if a.shape != b.shape:
+            raise ValueError(f"leg_distances_m: {a.size} start cells but {b.size} end cells")
+        n = self.n_cells
+        if ((a < 0) | (a >= n) | (b < 0) | (b >= n)).any():
+            raise ValueError("leg_distances_m: every cell must be a target of the field")
         pos = self.target_position
-        pa = pos[np.asarray(a_cells, dtype=np.int64)]
-        pb = pos[np.asarray(b_cells, dtype=np.int64)]
+        pa, pb = pos[a], pos[b]
         if (pa < 0).any() or (pb < 0).any():
-            raise ValueError("leg_distances_m: every cell must be a target")
-        return self._dist[pa, pb] * self.cell_width_m
+            raise ValueError("leg_distances_m: every cell must be a target of the field")
+        if "_dist" in self.__dict__:
+            return self._dist[pa, pb] * self.cell_width_m
+        return self._geometry.pair_distances(pa, pb) * self.cell_width_m
+
+    def nearest_targets(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate lists: the ``k`` nearest other targets of every target by flight distance.
+
+        Returns ``(idx, dist_m)``, both ``(n_targets, k)`` and sorted ascending; ``idx`` holds
+        positions into :attr:`targets`. Exact, and cached per ``k``.
+        """
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+            raise ValueError(f"k must be an integer, got {k!r}")
+        cache = self.__dict__.setdefault("_nearest_cache", {})
+        if int(k) not in cache:
+            idx, dist = self._geometry.nearest(int(k))
+            dist = dist * self.cell_width_m
+            idx.setflags(write=False)
+            dist.setflags(write=False)
+            cache[int(k)] = (idx, dist)
+        return cache[int(k)]  # type: ignore[no-any-return]
+
+    def mst_length_m(self) -> float:
+        """Length in metres of the minimum spanning tree of the targets (flight distance)."""
+        if "_mst_m" not in self.__dict__:
+            self.__dict__["_mst_m"] = self._geometry.mst_length() * self.cell_width_m
+        return float(self.__dict__["_mst_m"])
 
     def leg_waypoints_m(self, a: int, b: int) -> list[tuple[float, float]]:
         """The polyline (metres) flown from target cell ``a`` to target cell ``b``."""
+        n = self.n_cells
+        if not (0 <= int(a) < n and 0 <= int(b) < n):
+            raise ValueError(f"leg_waypoints_m: cells {a} and {b} must both be targets")
         pa, pb = self._pos(a), self._pos(b)
         if pa < 0 or pb < 0:
             raise ValueError(f"leg_waypoints_m: cells {a} and {b} must both be targets")
@@ -335,7 +383,7 @@ class Field:
     @property
     def has_obstacles(self) -> bool:
         """Whether any cell is no-fly."""
-        return CellKind.NOFLY in self.kinds
+        return bool((self.kind_grid == CellKind.NOFLY).any())
 
     def to_ascii(self) -> str:
         """The field drawn with the characters :meth:`from_ascii` reads."""
@@ -363,168 +411,41 @@ def _cell_from_rc(rc: Sequence[int], rows: int, cols: int) -> int:
     return r * cols + c
 
 
-# ------------------------------------------------------------------------------ geometry
-@dataclass(frozen=True)
-class _Geometry:
-    """Distances in *cell units* (multiply by the cell width for metres)."""
-
-    points: np.ndarray  # (P, 2) x, y: the targets first, then obstacle corners
-    n_targets: int
-    target_dist: np.ndarray  # (n_targets, n_targets)
-    predecessors: np.ndarray | None  # over all points, None when no obstacles
-
-    @staticmethod
-    def build(fld: Field) -> _Geometry:
-        grid = fld.kind_grid
-        targets = np.flatnonzero(grid.ravel() == CellKind.TARGET)
-        centres = np.stack([targets % fld.cols + 0.5, targets // fld.cols + 0.5], axis=1)
-        diff = centres[:, None, :] - centres[None, :, :]
-        euclid = np.sqrt((diff**2).sum(-1))
-        nofly = grid == CellKind.NOFLY
-        if not nofly.any():
-            euclid.setflags(write=False)
-            return _Geometry(centres, len(targets), euclid, None)
-
-        corners = _obstacle_corners(nofly)
-        points = np.concatenate([centres, corners], axis=0)
-        blocker = _Blockers(nofly)
-        n_pts = len(points)
-        ii, jj = np.triu_indices(n_pts, k=1)
-        visible = blocker.visible(points[ii], points[jj])
-        lengths = np.sqrt(((points[ii] - points[jj]) ** 2).sum(-1))
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import shortest_path
-
-        graph = coo_matrix(
-            (lengths[visible], (ii[visible], jj[visible])), shape=(n_pts, n_pts)
-        ).tocsr()
-        nt = len(targets)
-        dist, pred = shortest_path(
-            graph, method="D", directed=False, indices=np.arange(nt), return_predecessors=True
+def _check_size(rows: int, cols: int) -> None:
+    if rows * cols > MAX_CELLS:
+        raise ValueError(
+            f"a {rows}x{cols} grid has {rows * cols:,} cells, over the limit of {MAX_CELLS:,}: "
+            "use larger cells or split the field"
         )
-        target_dist = np.ascontiguousarray(dist[:, :nt])
-        # Dijkstra from each source gives the same value both ways up to rounding: average to
-        # make the matrix exactly symmetric.
-        target_dist = 0.5 * (target_dist + target_dist.T)
-        target_dist.setflags(write=False)
-        return _Geometry(points, nt, target_dist, pred)
-
-    def path(self, pa: int, pb: int) -> list[tuple[float, float]]:
-        if self.predecessors is None or pa == pb:
-            return [tuple(self.points[pa]), tuple(self.points[pb])]  # type: ignore[list-item]
-        seq = [pb]
-        node = pb
-        while node != pa:
-            node = int(self.predecessors[pa, node])
-            if node < 0:
-                raise ValueError(f"no path between target positions {pa} and {pb}")
-            seq.append(node)
-        return [(float(self.points[k, 0]), float(self.points[k, 1])) for k in reversed(seq)]
 
 
-def _obstacle_corners(nofly: np.ndarray) -> np.ndarray:
-    """Grid vertices that touch both a no-fly cell and a flyable cell (inside the geofence)."""
-    rows, cols = nofly.shape
-    padded = np.ones((rows + 2, cols + 2), dtype=bool)  # outside the geofence counts as blocked
-    padded[1:-1, 1:-1] = nofly
-    # vertex (y, x) touches cells (y-1..y, x-1..x) -> padded indices (y..y+1, x..x+1)
-    quad = np.stack(
-        [padded[:-1, :-1], padded[:-1, 1:], padded[1:, :-1], padded[1:, 1:]], axis=0
-    )  # (4, rows+1, cols+1)
-    inner_nofly = np.zeros_like(padded)
-    inner_nofly[1:-1, 1:-1] = nofly
-    touches_nofly = np.stack(
-        [inner_nofly[:-1, :-1], inner_nofly[:-1, 1:], inner_nofly[1:, :-1], inner_nofly[1:, 1:]]
-    ).any(0)
-    touches_free = (~quad).any(0)
-    # A pinch vertex (two no-fly cells meeting diagonally) is never a turning point: turning
-    # there would squeeze the UAV between the two obstacles.
-    pinch = np.zeros_like(touches_free)
-    pinch[1:-1, 1:-1] = _pinch_mask(nofly)
-    ys, xs = np.nonzero(touches_nofly & touches_free & ~pinch)
-    return np.stack([xs, ys], axis=1).astype(float)
+_KIND_BY_VALUE = (CellKind.TARGET, CellKind.FREE, CellKind.NOFLY)
 
 
-def _pinch_mask(nofly: np.ndarray) -> np.ndarray:
-    """Interior grid vertices where exactly two diagonal no-fly cells meet; (rows-1, cols-1)."""
-    a, b, c, d = nofly[:-1, :-1], nofly[:-1, 1:], nofly[1:, :-1], nofly[1:, 1:]
-    return (a & d & ~b & ~c) | (b & c & ~a & ~d)
+def _as_kinds(values: object) -> tuple[CellKind, ...]:
+    if isinstance(values, np.ndarray):
+        arr = values.ravel()
+        if arr.size and not np.issubdtype(arr.dtype, np.integer):
+            raise ValueError(f"kinds must be CellKind values (0, 1, 2), got dtype {arr.dtype}")
+        if arr.size and (arr.min() < 0 or arr.max() > 2):
+            raise ValueError("kinds must be CellKind values (0, 1, 2)")
+        return tuple(_KIND_BY_VALUE[v] for v in arr.tolist())
+    try:
+        return tuple(CellKind(int(k)) for k in values)  # type: ignore[attr-defined]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"kinds must be CellKind values (0, 1, 2): {exc}") from None
 
 
-class _Blockers:
-    """Vectorised test of straight legs against the no-fly cells."""
+def _unreachable_targets(grid: np.ndarray, start: int) -> np.ndarray:
+    """Targets not connected to the start through flyable cells.
 
-    def __init__(self, nofly: np.ndarray) -> None:
-        # The geofence: outside the field counts as no-fly, so a leg can't skirt an obstacle by
-        # running along the field's border. Padded coordinates are shifted back by one below.
-        rows, cols = nofly.shape
-        padded = np.ones((rows + 2, cols + 2), dtype=bool)
-        padded[1:-1, 1:-1] = nofly
-        real = np.zeros_like(padded)
-        real[1:-1, 1:-1] = nofly
-        nofly = padded
-        ys, xs = np.nonzero(real)
-        boxes = [np.stack([xs, ys, xs + 1, ys + 1], axis=1)]
-        # A leg running along the shared edge of two adjacent blocked cells is inside their
-        # union; pairs of two outside cells can't matter (legs never leave the field).
-        h = nofly[:, :-1] & nofly[:, 1:] & (real[:, :-1] | real[:, 1:])
-        hy, hx = np.nonzero(h)
-        boxes.append(np.stack([hx, hy, hx + 2, hy + 1], axis=1))
-        v = nofly[:-1, :] & nofly[1:, :] & (real[:-1, :] | real[1:, :])
-        vy, vx = np.nonzero(v)
-        boxes.append(np.stack([vx, vy, vx + 1, vy + 2], axis=1))
-        self.boxes = np.concatenate(boxes, axis=0).astype(float) - 1.0  # (B, 4) x0 y0 x1 y1
-        # Any leg through a pinch vertex either crosses a no-fly interior or squeezes between
-        # the two obstacles, so passing through one is blocked whatever the direction.
-        py, px = np.nonzero(_pinch_mask(nofly))
-        self.pinches = np.stack([px, py], axis=1).astype(float)
+    Flight can pass from a cell to an edge-neighbour, and between diagonal cells only around
+    a third flyable cell (squeezing between two no-fly cells is not allowed), so reachability
+    is exactly 4-connectivity of the flyable (target and free) cells.
+    """
+    from scipy.ndimage import label
 
-    def visible(self, p: np.ndarray, q: np.ndarray, chunk: int = 4096) -> np.ndarray:
-        out = np.empty(len(p), dtype=bool)
-        for s in range(0, len(p), chunk):
-            out[s : s + chunk] = self._visible(p[s : s + chunk], q[s : s + chunk])
-        return out
-
-    def _visible(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        d = q - p  # (S, 2)
-        x0, y0, x1, y1 = (self.boxes[:, k][None, :] for k in range(4))
-        px, py = p[:, 0:1], p[:, 1:2]
-        dx, dy = d[:, 0:1], d[:, 1:2]
-        t_lo = np.zeros((len(p), len(self.boxes)))
-        t_hi = np.ones_like(t_lo)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            for pc, dc, lo, hi in ((px, dx, x0, x1), (py, dy, y0, y1)):
-                zero = np.abs(dc) < _EPS
-                ta = (lo - pc) / np.where(zero, 1.0, dc)
-                tb = (hi - pc) / np.where(zero, 1.0, dc)
-                t_enter = np.where(zero, -np.inf, np.minimum(ta, tb))
-                t_exit = np.where(zero, np.inf, np.maximum(ta, tb))
-                # A leg parallel to this axis is inside the slab only strictly between its walls.
-                inside = (pc > lo + _EPS) & (pc < hi - _EPS)
-                t_enter = np.where(zero & ~inside, np.inf, t_enter)
-                t_lo = np.maximum(t_lo, t_enter)
-                t_hi = np.minimum(t_hi, t_exit)
-        seg_len = np.sqrt((d**2).sum(1))[:, None]
-        crosses = (t_hi - t_lo) * seg_len > 1e-7
-        if crosses.any():
-            # Long enough overlap with the closed box: blocked unless it runs along an edge.
-            with np.errstate(invalid="ignore"):
-                tm = 0.5 * (t_lo + t_hi)
-                mx = px + tm * dx
-                my = py + tm * dy
-            strictly = (mx > x0 + _EPS) & (mx < x1 - _EPS) & (my > y0 + _EPS) & (my < y1 - _EPS)
-            crosses &= strictly
-        blocked = crosses.any(1)
-        if len(self.pinches):
-            blocked |= _through_points(p, d, self.pinches)
-        return ~blocked
-
-
-def _through_points(p: np.ndarray, d: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Legs whose interior (endpoints excluded) passes through any of ``pts``."""
-    rel = pts[None, :, :] - p[:, None, :]  # (S, K, 2)
-    dx, dy = d[:, 0:1], d[:, 1:2]
-    cross = rel[..., 0] * dy - rel[..., 1] * dx
-    len2 = dx**2 + dy**2
-    t = (rel[..., 0] * dx + rel[..., 1] * dy) / np.where(len2 > 0, len2, 1.0)
-    return ((np.abs(cross) < 1e-9) & (t > _EPS) & (t < 1 - _EPS)).any(1)
+    labels, _ = label(grid != CellKind.NOFLY)
+    flat = labels.ravel()
+    mask = (grid.ravel() == CellKind.TARGET) & (flat != flat[start])
+    return np.flatnonzero(mask)

@@ -190,10 +190,6 @@ def lower_bound_s(field: Field) -> float:
     field = _check_field(field)
     cached = _LB_CACHE.get(field)
     if cached is None:
-        from scipy.sparse.csgraph import minimum_spanning_tree
-
-        times = travel_time_matrix(field)
-        # csgraph treats zeros as missing edges; distinct cells are never at distance zero.
-        cached = float(minimum_spanning_tree(times).sum())
+        cached = field.mst_length_m() / field.drone.speed_mps
         _LB_CACHE[field] = cached
     return cached
