@@ -33,7 +33,10 @@ import numpy as np
 
 from agri_gym.geometry import Geometry
 
-__all__ = ["MAX_CELLS", "CellKind", "DroneSpec", "Field"]
+__all__ = ["DEFAULT_DOSE_L_PER_HA", "MAX_CELLS", "CellKind", "DroneSpec", "Field"]
+
+#: The application rate when none is given (litres per hectare).
+DEFAULT_DOSE_L_PER_HA = 15.0
 
 #: The largest grid a Field accepts (a 100 ha field in 5 m cells is 40,000 cells). Checked
 #: before anything is allocated; a bigger grid would not fit the per-cell data in memory.
@@ -90,12 +93,19 @@ class DroneSpec:
             every change of heading and flies each straight run rest to rest).
         accel_mps2: acceleration and braking in m/s^2 (stop-and-turn only).
         jerk_mps3: an optional jerk limit in m/s^3 (S-curve profile; stop-and-turn only).
+        tank_l: pesticide tank in litres; ``None`` is unlimited (one open path, as the paper).
+        battery_s: flight time one battery gives, in seconds, under the motion model;
+            ``None`` is unlimited.
+        turnaround_s: seconds on the ground at the station to refill and swap the battery.
     """
 
     speed_mps: float = 5.0
     motion: str = "paper"
     accel_mps2: float = 2.5
     jerk_mps3: float | None = None
+    tank_l: float | None = None
+    battery_s: float | None = None
+    turnaround_s: float = 90.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "speed_mps", _positive_finite(self.speed_mps, "speed_mps"))
@@ -104,6 +114,24 @@ class DroneSpec:
         object.__setattr__(self, "accel_mps2", _positive_finite(self.accel_mps2, "accel_mps2"))
         if self.jerk_mps3 is not None:
             object.__setattr__(self, "jerk_mps3", _positive_finite(self.jerk_mps3, "jerk_mps3"))
+        for name in ("tank_l", "battery_s"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _positive_finite(value, name))
+        turnaround = self.turnaround_s
+        if (
+            isinstance(turnaround, bool)
+            or not isinstance(turnaround, (int, float, np.integer, np.floating))
+            or not math.isfinite(float(turnaround))
+            or float(turnaround) < 0
+        ):
+            raise ValueError(f"turnaround_s must be a finite number >= 0, got {turnaround!r}")
+        object.__setattr__(self, "turnaround_s", float(turnaround))
+
+    @property
+    def limited(self) -> bool:
+        """Whether the tank or the battery binds (missions of sorties that end at the station)."""
+        return self.tank_l is not None or self.battery_s is not None
 
 
 @dataclass(frozen=True)
@@ -120,6 +148,8 @@ class Field:
         name: a label used in benchmark tables (optional).
         georef: where the grid lies on Earth (:class:`agri_gym.geo.GeoRef`) for fields read
             from a boundary file; ``None`` for drawn fields. Not part of equality.
+        dose_l_per_ha: the application rate, one number for every target or one per cell
+            (row-major; only target cells' values are kept). Build it with :meth:`with_dose`.
     """
 
     rows: int
@@ -130,6 +160,7 @@ class Field:
     drone: DroneSpec = field(default_factory=DroneSpec)
     name: str = ""
     georef: object | None = field(default=None, compare=False, repr=False)
+    dose_l_per_ha: float | tuple[float, ...] = DEFAULT_DOSE_L_PER_HA
 
     def __post_init__(self) -> None:
         rows = _positive_int(self.rows, "rows")
@@ -164,6 +195,11 @@ class Field:
                 f"{unreachable.size} target cell(s) cannot be reached from the start without "
                 f"crossing no-fly cells: {cells}"
             )
+        object.__setattr__(self, "dose_l_per_ha", self._checked_dose(self.dose_l_per_ha))
+        if self.drone.limited:
+            from agri_gym.mission import check_serviceable
+
+            check_serviceable(self)
 
     # ----------------------------------------------------------------------------- builders
     @classmethod
@@ -244,17 +280,83 @@ class Field:
         )
 
     def with_drone(self, drone: DroneSpec) -> Field:
-        """The same field flown by another drone."""
-        return Field(
-            self.rows,
-            self.cols,
-            self.kinds,
-            self.start,
-            self.cell_width_m,
-            drone,
-            self.name,
-            self.georef,
-        )
+        """The same field (dose and geo-reference kept) flown by another drone."""
+        return self._derived(drone=drone)
+
+    def with_dose(self, l_per_ha: object) -> Field:
+        """The same field with another application rate in litres per hectare.
+
+        ``l_per_ha`` is one rate for every target, or a ``rows x cols`` array or nested list
+        (a prescription map; values on free and no-fly cells are ignored). Every target needs
+        a positive, finite rate: a cell that needs no spray is a free cell.
+        """
+        if isinstance(l_per_ha, (list, tuple, np.ndarray)):
+            try:
+                grid = np.asarray(l_per_ha, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError("with_dose: the prescription map must hold numbers") from None
+            if grid.shape != (self.rows, self.cols):
+                raise ValueError(
+                    f"with_dose: the prescription map has shape {grid.shape}, the field is "
+                    f"{self.rows} x {self.cols}"
+                )
+            flat = np.where(self.kind_grid.ravel() == CellKind.TARGET, grid.ravel(), 0.0)
+            self._check_rates(flat)
+            return self._derived(dose_l_per_ha=tuple(flat.tolist()))
+        return self._derived(dose_l_per_ha=l_per_ha)
+
+    def _derived(self, **changes: object) -> Field:
+        import dataclasses
+
+        new = dataclasses.replace(self, **changes)  # type: ignore[arg-type]
+        # the geometry depends on the cells alone: share it rather than rebuild it
+        for key in ("_geometry", "_dist", "_nearest_cache", "_mst_m", "kind_grid", "targets"):
+            if key in self.__dict__ and key not in new.__dict__:
+                new.__dict__[key] = self.__dict__[key]
+        return new
+
+    def _check_rates(self, per_cell: np.ndarray) -> None:
+        on_targets = per_cell[self.targets]
+        bad = ~np.isfinite(on_targets) | (on_targets <= 0)
+        if bad.any():
+            cell = int(self.targets[np.flatnonzero(bad)[0]])
+            r, c = self.rc(cell)
+            raise ValueError(
+                f"dose at target cell {cell} (row {r}, col {c}) is {per_cell[cell]!r} L/ha: "
+                "every target needs a positive, finite dose (a cell that needs no spray is a "
+                "free cell)"
+            )
+
+    def _checked_dose(self, value: object) -> float | tuple[float, ...]:
+        if isinstance(value, tuple):
+            if len(value) != self.n_cells:
+                raise ValueError(
+                    f"dose_l_per_ha has {len(value)} entries, expected rows*cols = {self.n_cells}"
+                )
+            per_cell = np.asarray(value, dtype=np.float64)
+            self._check_rates(per_cell)
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ValueError(f"dose_l_per_ha must be a number or a per-cell map, got {value!r}")
+        rate = float(value)
+        if not math.isfinite(rate) or rate <= 0:
+            raise ValueError(
+                f"dose_l_per_ha must be a positive, finite rate, got {value!r} (a cell that "
+                "needs no spray is a free cell)"
+            )
+        return rate
+
+    @cached_property
+    def target_dose_l(self) -> np.ndarray:
+        """Litres each target needs, indexed like :attr:`targets` (rate x cell area)."""
+        area_ha = self.cell_width_m**2 / 10_000.0
+        if isinstance(self.dose_l_per_ha, tuple):
+            rates = np.asarray(self.dose_l_per_ha, dtype=np.float64)[self.targets]
+        else:
+            rates = np.full(self.n_targets, float(self.dose_l_per_ha))
+        out = rates * area_ha
+        out.setflags(write=False)
+        return out
 
     # --------------------------------------------------------------------------- properties
     @property

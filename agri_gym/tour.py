@@ -193,3 +193,15 @@ def lower_bound_s(field: Field) -> float:
         cached = field.mst_length_m() / field.drone.speed_mps
         _LB_CACHE[field] = cached
     return cached
+
+
+def out_and_back_times_s(field: Field, cells: np.ndarray) -> np.ndarray:
+    """Flight time of the sortie station -> cell -> station for each target cell.
+
+    The UAV turns back at the cell (a stop), so it is twice the one-way time.
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    station = np.full(cells.shape, field.start, dtype=np.int64)
+    if field.drone.motion == "paper":
+        return 2.0 * field.leg_distances_m(station, cells) / field.drone.speed_mps
+    raise NotImplementedError("out-and-back times under stop-and-turn: see agri_gym.motion")
