@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, SupportsFloat, overload
 
@@ -139,9 +140,10 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
       uncovered targets, no-fly, inside the field, and a one-hot of the UAV's block
       (:data:`SUMMARY_CHANNELS`).
     * ``"heading"``: ``Box(-1, 1, (2,), float32)``, the unit direction ``(dx, dy)`` (x along
-      the columns, y along the rows) in which the UAV arrived at its cell on the last move:
-      the last segment of the flown polyline, so an obstacle detour's last bend counts. Zero
-      before the first move. This is what a stop-and-turn motion model needs to price a turn.
+      the columns, y along the rows) of the last move, from the previous cell's centre to the
+      current one (for a leg that bends around an obstacle, its chord; the flown polyline is
+      ``field.leg_waypoints_m``). Zero before the first move. With the previous heading a
+      stop-and-turn model can tell a straight continuation from a turn.
     * ``"position"``: ``Box(0, 1, (2,), float32)``, the UAV's (row, col) over (rows, cols).
     * ``"coverage"``: ``Box(0, 1, (1,), float32)``, the share of targets covered.
 
@@ -203,6 +205,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         observation: str = "canvas",
         window: int = 15,
         summary: tuple[int, int] = (8, 8),
+        dense_limit: int | None = None,
         max_episode_steps: int | None = None,
         invalid_action_penalty_s: float | None = None,
         render_mode: str | None = None,
@@ -225,6 +228,11 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         if isinstance(window, bool) or not isinstance(window, int) or window < 1 or window % 2 == 0:
             raise ValueError(f"window must be a positive odd int, got {window!r}")
         summary_h, summary_w = _pair(summary, "summary")
+        if dense_limit is not None and (
+            isinstance(dense_limit, bool) or not isinstance(dense_limit, int) or dense_limit < 0
+        ):
+            raise ValueError(f"dense_limit must be an int >= 0 or None, got {dense_limit!r}")
+        self._dense_limit = dense_limit
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
@@ -275,7 +283,8 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         targets = np.asarray(field.targets, dtype=np.int64)
         self._targets = targets
         start_pos = int(field.target_position[field.start])
-        if field.n_targets <= DENSE_LIMIT:
+        limit = DENSE_LIMIT if self._dense_limit is None else self._dense_limit
+        if field.n_targets <= limit:
             self._times: np.ndarray | None = travel_time_matrix(field)
             self._max_leg = float(self._times.max()) if field.n_targets > 1 else 1.0
         else:
@@ -299,18 +308,36 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._t_row, self._t_col = (v.tolist() for v in np.divmod(targets, field.cols))
         self._observer.set_field(self)
 
-    def _leg_times(self, pos: int | np.ndarray, positions: np.ndarray) -> np.ndarray:
-        """Flight times (s) of the legs from target position(s) ``pos`` to ``positions``."""
+    def _leg_times(self, pos: int, positions: np.ndarray) -> np.ndarray:
+        """Flight times (s) of the legs from target position ``pos`` to each of ``positions``."""
         if self._times is not None:
             return self._times[pos, positions]
         b = self._targets[positions]
-        a = (
-            self._targets[pos]
-            if isinstance(pos, np.ndarray)
-            else np.full(b.size, self._targets[pos])
-        )
-        # the scorer's leg time (score_tour: leg_distances_m / speed), leg for leg
-        return self.field.leg_distances_m(a, b) / self._speed
+        return self._geometry_legs(np.full(b.size, self._targets[pos]), b)
+
+    def _geometry_legs(self, a_cells: np.ndarray, b_cells: np.ndarray) -> np.ndarray:
+        """The scorer's leg times (``score_tour``: ``leg_distances_m / speed``), leg for leg."""
+        numba = sys.modules.get("numba")
+        if numba is None or a_cells.size > 256:
+            return self.field.leg_distances_m(a_cells, b_cells) / self._speed
+        # A parallel numba kernel wakes its whole thread pool even for one leg: milliseconds
+        # on a busy machine, against microseconds for one thread.
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            return self.field.leg_distances_m(a_cells, b_cells) / self._speed
+        finally:
+            numba.set_num_threads(threads)
+
+    def _leg(self, prev: int, pos: int) -> float:
+        """Flight time (s) of the leg between two target positions."""
+        if self._times is not None:
+            return float(self._times[prev, pos])
+        local = self._observer.local_leg(self, prev, pos)
+        if local is not None:
+            return local
+        cells = self._targets
+        return float(self._geometry_legs(cells[prev : prev + 1], cells[pos : pos + 1])[0])
 
     def _reset_state(self) -> None:
         fld = self.field
@@ -329,7 +356,6 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._mask[self._target_canvas] = True
         self._mask[self._target_canvas[start_pos]] = False
         self._observer.reset(self)
-        self._obs_legs = self._leg_times(start_pos, self._observer.needed(self))
 
     # ------------------------------------------------------------------------------ gym API
     def reset(
@@ -374,34 +400,16 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._current_pos = pos
         self._tour.append(int(self._targets[pos]))
         self._observer.moved(self, prev, pos)
-        need = self._observer.needed(self)
-        if self._times is not None:
-            leg = float(self._times[prev, pos])
-            self._obs_legs = self._times[pos, need]
-        else:
-            # the step's leg and the legs the next observation shows: one geometry call
-            cells = self._targets
-            b = np.empty(need.size + 1, dtype=np.int64)
-            b[0] = cells[pos]
-            b[1:] = cells[need]
-            a = np.full(need.size + 1, b[0], dtype=np.int64)
-            a[0] = cells[prev]
-            # the scorer's leg time (score_tour: leg_distances_m / speed), leg for leg
-            legs = self.field.leg_distances_m(a, b) / self._speed
-            leg = float(legs[0])
-            self._obs_legs = legs[1:]
+        leg = self._leg(prev, pos)
         self._flight_time += leg
-        self._set_heading(prev, pos, leg)
+        self._set_heading(prev, pos)
         return leg
 
-    def _set_heading(self, prev: int, pos: int, leg_s: float) -> None:
+    def _set_heading(self, prev: int, pos: int) -> None:
+        # The chord, not the last segment of an obstacle detour: that needs the leg's polyline
+        # (field.leg_waypoints_m), a search over obstacle corners far too slow for every step.
         dx = self._t_col[pos] - self._t_col[prev]
         dy = self._t_row[pos] - self._t_row[prev]
-        straight = math.hypot(dx, dy) * self.field.cell_width_m / self._speed
-        if leg_s > straight * (1 + 1e-9) + 1e-12:  # a detour: arrival along its last segment
-            pts = self.field.leg_waypoints_m(int(self._targets[prev]), int(self._targets[pos]))
-            (x0, y0), (x1, y1) = pts[-2], pts[-1]
-            dx, dy = x1 - x0, y1 - y0  # type: ignore[assignment]
         norm = math.hypot(dx, dy)
         self._heading[0] = dx / norm
         self._heading[1] = dy / norm
@@ -411,7 +419,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         return self._mask.copy()
 
     def _obs(self) -> Any:
-        return self._observer.observe(self, self._obs_legs)
+        return self._observer.observe(self)
 
     def _info(self) -> dict[str, Any]:
         return {

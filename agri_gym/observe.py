@@ -1,25 +1,33 @@
 """Observation builders of :class:`agri_gym.env.AgriSprayEnv`: the full canvas and the window.
 
-Each builder keeps its arrays up to date in place as the UAV moves (O(1) per step), asks the
-env for the leg times it needs from the UAV's cell (:meth:`needed`: target positions, so the
-env can fetch them with the step's own leg in one geometry call) and builds the observation
-from them (:meth:`observe`). The documented layout is in the env's docstring.
+Each builder keeps its arrays up to date in place as the UAV moves (O(1) per step) and builds
+the observation (:meth:`observe`). The documented layout is in the env's docstring. The window
+builder precomputes, once per field, the flight time from every target to every cell of the
+window around it (:func:`window_legs_s`), so a step needs no geometry call for it.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
 
-from agri_gym.field import CellKind
+from agri_gym.field import CellKind, Field
 
 if TYPE_CHECKING:
     from agri_gym.env import AgriSprayEnv
 
-__all__ = ["CHANNELS", "N_CHANNELS", "SUMMARY_CHANNELS", "CanvasObserver", "WindowObserver"]
+__all__ = [
+    "CHANNELS",
+    "N_CHANNELS",
+    "SUMMARY_CHANNELS",
+    "CanvasObserver",
+    "WindowObserver",
+    "window_legs_s",
+]
 
 #: Observation channels (the canvas, and the egocentric window), in order.
 CHANNELS = ("uncovered", "covered", "uav", "nofly", "in_field", "leg_time")
@@ -42,7 +50,6 @@ class CanvasObserver:
         base[3, env._canvas_of_cell[kinds == CellKind.NOFLY]] = 1.0
         base[4, env._canvas_of_cell] = 1.0
         self._base = base
-        self._all = np.arange(env.field.n_targets)
 
     def reset(self, env: AgriSprayEnv) -> None:
         """Dynamic channels at the start of an episode."""
@@ -54,6 +61,7 @@ class CanvasObserver:
         obs[1, start] = 1.0
         obs[2, start] = 1.0
         self._buf = obs
+        self._fresh = False
 
     def moved(self, env: AgriSprayEnv, prev: int, pos: int) -> None:
         """The UAV flew from target position ``prev`` to ``pos`` (now covered)."""
@@ -62,21 +70,68 @@ class CanvasObserver:
         obs[0, tc[pos]] = 0.0
         obs[1, tc[pos]] = 1.0
         obs[2, tc[pos]] = 1.0
+        self._fresh = False
 
-    def needed(self, env: AgriSprayEnv) -> np.ndarray:
-        """Target positions whose leg time from the UAV the observation shows."""
-        # The dense matrix gives a whole row as cheaply as a part of it.
-        return self._all if env._times is not None else np.flatnonzero(env._uncovered)
+    def local_leg(self, env: AgriSprayEnv, prev: int, pos: int) -> float | None:
+        """A leg time this builder already holds (none: the canvas keeps no table)."""
+        return None
 
-    def observe(self, env: AgriSprayEnv, legs_s: np.ndarray) -> np.ndarray:
-        """The observation, given the leg times to :meth:`needed`."""
-        row = self._buf[5]
-        if env._times is not None:
-            row[env._target_canvas] = legs_s * env._uncovered / env._max_leg
-        else:
-            row[env._target_canvas] = 0.0
-            row[env._target_canvas[self.needed(env)]] = np.minimum(legs_s / env._max_leg, 1.0)
+    def observe(self, env: AgriSprayEnv) -> np.ndarray:
+        """The observation (the leg-time row is refreshed once per move)."""
+        if not self._fresh:
+            row, tc = self._buf[5], env._target_canvas
+            if env._times is not None:
+                row[tc] = env._times[env._current_pos] * env._uncovered / env._max_leg
+            else:
+                todo = np.flatnonzero(env._uncovered)
+                row[tc] = 0.0
+                legs = env._leg_times(env._current_pos, todo)
+                row[tc[todo]] = np.minimum(legs / env._max_leg, 1.0)
+            self._fresh = True
         return self._buf.reshape(self.space.shape).copy()  # type: ignore[arg-type]
+
+
+_WINDOW_LEGS: weakref.WeakKeyDictionary[Field, dict[int, np.ndarray]] = weakref.WeakKeyDictionary()
+
+
+def window_legs_s(field: Field, window: int) -> np.ndarray:
+    """Flight time (s) from every target to every cell of the ``window x window`` around it.
+
+    ``(n_targets, window**2)`` float64, row-major window offsets, ``inf`` where the cell is not
+    a target (or lies beyond the edge). Exact (the scorer's legs, ``leg_distances_m / speed``,
+    one batched call over the half of the offsets that symmetry leaves): about 800,000 legs
+    and 15 MB at 100x100 with ``window=15``. Cached per field and window.
+    """
+    cache = _WINDOW_LEGS.setdefault(field, {})
+    if window in cache:
+        return cache[window]
+    p, k = window // 2, window
+    rows, cols = field.rows, field.cols
+    tpos = np.full((rows + 2 * p, cols + 2 * p), -1, dtype=np.int64)
+    tpos[p : p + rows, p : p + cols] = np.asarray(field.target_position).reshape(rows, cols)
+    targets = np.asarray(field.targets)
+    tr, tc = np.divmod(targets, cols)
+    table = np.full((targets.size, k * k), np.inf)
+    table[:, p * k + p] = 0.0
+    src, dst, off, mirror = [], [], [], []
+    for dr in range(0, p + 1):
+        for dc in range(-p, p + 1):
+            if dr == 0 and dc <= 0:
+                continue  # the other half is the same legs reversed
+            other = tpos[tr + p + dr, tc + p + dc]
+            ok = np.flatnonzero(other >= 0)
+            src.append(ok)
+            dst.append(other[ok])
+            off.append(np.full(ok.size, (dr + p) * k + dc + p))
+            mirror.append(np.full(ok.size, (p - dr) * k + p - dc))
+    a, b = np.concatenate(src), np.concatenate(dst)
+    if a.size:
+        legs = field.leg_distances_m(targets[a], targets[b]) / field.drone.speed_mps
+        table[a, np.concatenate(off)] = legs
+        table[b, np.concatenate(mirror)] = legs
+    table.setflags(write=False)
+    cache[window] = table
+    return table
 
 
 class WindowObserver:
@@ -112,6 +167,7 @@ class WindowObserver:
         upos[self._inner] = np.asarray(fld.target_position).reshape(fld.rows, fld.cols)
         self._upos_base = upos
         self._norm = self.window * fld.cell_width_m * math.sqrt(2.0) / fld.drone.speed_mps
+        self._legs = window_legs_s(fld, self.window)
         self._rows, self._cols = fld.rows, fld.cols
         sh, sw = self.summary
         block = (
@@ -171,21 +227,23 @@ class WindowObserver:
         self._summ_flat[3, self._block_of_target[prev]] = 0.0
         self._summ_flat[3, block] = 1.0
 
-    def needed(self, env: AgriSprayEnv) -> np.ndarray:
-        """Uncovered target positions in the window, row-major."""
-        pos, k = env._current_pos, self.window
-        r, c = env._t_row[pos], env._t_col[pos]
-        win = self._upos[r : r + k, c : c + k]
-        self._sel = win >= 0  # kept for observe(): the state does not change in between
-        return win[self._sel]
+    def local_leg(self, env: AgriSprayEnv, prev: int, pos: int) -> float | None:
+        """The leg's time from the window table when ``pos`` lies in ``prev``'s window."""
+        p = self.window // 2
+        dr = env._t_row[pos] - env._t_row[prev]
+        dc = env._t_col[pos] - env._t_col[prev]
+        if abs(dr) > p or abs(dc) > p:
+            return None
+        return float(self._legs[prev, (dr + p) * self.window + dc + p])
 
-    def observe(self, env: AgriSprayEnv, legs_s: np.ndarray) -> dict[str, Any]:
-        """The observation, given the leg times to :meth:`needed`."""
+    def observe(self, env: AgriSprayEnv) -> dict[str, Any]:
+        """The observation."""
         pos, k = env._current_pos, self.window
         r, c = env._t_row[pos], env._t_col[pos]
         win = self._pad[:, r : r + k, c : c + k].copy()
-        if legs_s.size:
-            win[5][self._sel] = np.minimum(legs_s * (1.0 / self._norm), 1.0)
+        todo = self._upos[r : r + k, c : c + k] >= 0
+        legs = self._legs[pos].reshape(k, k)
+        np.minimum(legs * (1.0 / self._norm), 1.0, out=win[5], where=todo)
         return {
             "window": win,
             "summary": self._summ.copy(),

@@ -351,14 +351,16 @@ def test_window_observation_by_hand(ring_field):
     assert obs["window"][1].tolist() == [[0, 0, 0], [1, 1, 0], [0, 0, 0]]
 
 
-def test_heading_follows_the_last_segment_of_a_detour(ring_field):
+def test_heading_is_the_direction_of_the_last_move(ring_field):
     env = AgriSprayEnv(ring_field, observation="window")
     env.reset(seed=0)
     env.step(env.cell_to_action(3))  # (0,0) -> (1,0): straight down
     assert env.step(env.cell_to_action(3))[4]["heading"] == (0.0, 1.0)  # invalid: unchanged
     *_, info = env.step(env.cell_to_action(5))  # (1,0) -> (1,2): around the no-fly centre
-    hx, hy = info["heading"]
-    assert hx == pytest.approx(np.sqrt(0.5)) and abs(hy) == pytest.approx(np.sqrt(0.5))
+    assert info["heading"] == (1.0, 0.0)  # the leg's chord
+    obs, *_, info = env.step(env.cell_to_action(1))  # (1,2) -> (0,1)
+    assert info["heading"] == pytest.approx((-np.sqrt(0.5), -np.sqrt(0.5)))
+    assert obs["heading"] == pytest.approx(info["heading"])
 
 
 def test_summary_pools_the_uncovered_targets():
