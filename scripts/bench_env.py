@@ -48,10 +48,8 @@ def time_env(
     wall = cpu = 0.0
     resets = 0
     for _ in range(steps):
-        if masked:
-            action = _pick(rng, base, info, local)
-        else:
-            action = int(rng.integers(env.action_space.n))  # type: ignore[attr-defined]
+        n_actions = env.action_space.n  # type: ignore[attr-defined]
+        action = _pick(rng, base, info, local) if masked else int(rng.integers(n_actions))
         t0, c0 = time.perf_counter(), time.thread_time()
         _, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
