@@ -501,3 +501,49 @@ def test_plot_tour_of_a_big_field(tmp_path):
     tour = [r * 60 + (c if r % 2 == 0 else 59 - c) for r in range(60) for c in range(60)]
     out = render.plot_tour(big, tour, tmp_path / "big.png", dpi=40)
     assert out.stat().st_size > 1000
+
+
+def test_window_leg_table_is_the_scorers_legs():
+    from agri_gym.generators import realistic_field
+    from agri_gym.observe import window_legs_s
+
+    fld = realistic_field(np.random.default_rng(2), 12, 11, nofly_fraction=0.2)
+    table = window_legs_s(fld, 5)
+    assert table.shape == (fld.n_targets, 25) and window_legs_s(fld, 5) is table
+    targets = fld.targets
+    rows, cols = np.divmod(targets, fld.cols)
+    for pos in range(0, fld.n_targets, 3):
+        for off in range(25):
+            dr, dc = divmod(off, 5)
+            r, c = rows[pos] + dr - 2, cols[pos] + dc - 2
+            cell = r * fld.cols + c
+            inside = 0 <= r < fld.rows and 0 <= c < fld.cols
+            if not inside or fld.target_position[cell] < 0:
+                assert table[pos, off] == np.inf
+                continue
+            leg = fld.leg_distances_m(np.array([targets[pos]]), np.array([cell]))[0] / 5.0
+            assert table[pos, off] == pytest.approx(leg, abs=1e-12)
+
+
+def test_dense_limit_argument(ring_field):
+    assert AgriSprayEnv(ring_field)._times is not None
+    assert AgriSprayEnv(ring_field, dense_limit=0)._times is None
+    with pytest.raises(ValueError, match="dense_limit"):
+        AgriSprayEnv(ring_field, dense_limit=-1)
+
+
+def test_scale_field_in_window_mode():
+    from agri_gym.generators import scale_suite
+
+    fld = scale_suite((50,))[1]
+    env = gym.make("AgriSpray-v0", field=fld, observation="window")
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert info["action_mask"].sum() == fld.n_targets - 1
+    rng = np.random.default_rng(0)
+    total = 0.0
+    for _ in range(200):
+        obs, reward, *_, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+        total += reward
+    assert env.observation_space.contains(obs)
+    assert total == pytest.approx(-score_tour(fld, tuple(info["tour"])).flight_time_s)

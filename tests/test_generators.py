@@ -179,7 +179,16 @@ def test_canonical_100x100_layout():
     assert (kinds == FREE).sum() >= 50 and bfs_reach(kinds, start)[kinds == TARGET].all()
 
 
-@pytest.mark.slow
-def test_scale_suite_names():
-    names = [f.name for f in scale_suite()]
+def test_scale_suite():
+    suite = scale_suite()
+    names = [f.name for f in suite]
     assert names == [f"{k}-{n}x{n}" for n in (20, 50, 100) for k in ("rect", "irregular")]
+    for fld in suite:
+        kinds = fld.kind_grid
+        if fld.name.startswith("rect"):
+            assert fld.n_targets == fld.n_cells and fld.start == 0
+            continue
+        assert (kinds == FREE).any() and (kinds == NOFLY).any()  # a track, obstacles
+        r, c = divmod(fld.start, fld.cols)
+        assert 0 < r < fld.rows - 1 and 0 < c < fld.cols - 1  # an inner start
+        assert bfs_reach(np.asarray(kinds), fld.start)[np.asarray(kinds) == TARGET].all()
