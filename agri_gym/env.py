@@ -150,12 +150,17 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
     Later state (tank, battery: sorties) joins as further ``Dict`` keys.
 
     ## Cost at scale
-    Per observation on a 100x100 field (10,000 cells), measured by ``scripts/bench_env.py``
-    (docs/env.md has the table): the canvas is 240,000 bytes and its ``leg_time`` channel needs
-    the flight time to every uncovered target at every step (one row of legs, from
-    ``field.leg_distances_m`` above :data:`DENSE_LIMIT` targets); the window is 6,588 bytes
-    (5,400 window + 1,024 summary + 20 vectors + keys) and needs the legs to at most ``K * K``
-    cells.
+    On a 100x100 field (``scripts/bench_env.py``; docs/env.md has the measured table): the
+    canvas observation is 240,000 bytes and its ``leg_time`` channel needs the flight time to
+    every uncovered target after every move (a row of up to 10,000 legs from the geometry above
+    :data:`DENSE_LIMIT` targets, or from a dense matrix with ``dense_limit`` raised: 0.8 GB at
+    10,000 targets): for evaluation, not training. The window observation is 6,444 bytes
+    (window 5,400, summary 1,024, vectors 20) and reads its ``leg_time`` channel from a table
+    built once per field (:func:`agri_gym.observe.window_legs_s`: ~800,000 legs, 15 MB at
+    100x100 with ``K = 15``, a few seconds, shared by every env on the same field). A step's
+    reward reads that table when the target is within the window; any other leg is one
+    geometry call (``field.leg_distances_m``), the dominant per-step cost of a random policy on
+    a field with obstacles. Per step, the rest is O(1) array updates and a copy of the mask.
 
     ## Rewards
     Minus the flight time of each leg in seconds, so the undiscounted return of a complete
@@ -177,7 +182,9 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
     action (and canvas observation) size across fields; ``field_generator`` (``rng -> Field``)
     to draw a new field at every reset; ``observation`` (``"canvas"`` or ``"window"``),
     ``window`` (odd K), ``summary`` ((S, S)); ``max_episode_steps``;
-    ``invalid_action_penalty_s``; ``render_mode`` in ``"rgb_array"``, ``"human"``, ``"ansi"``.
+    ``invalid_action_penalty_s``; ``dense_limit`` (keep the dense travel-time matrix up to this
+    many targets, default :data:`DENSE_LIMIT`); ``render_mode`` in ``"rgb_array"``,
+    ``"human"``, ``"ansi"``.
 
     ## Info
     ``action_mask``, ``flight_time_s`` (so far), ``coverage``, ``tour`` (so far, a
