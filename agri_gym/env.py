@@ -285,6 +285,15 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             raise ValueError(
                 f"field {field.rows}x{field.cols} does not fit the {canvas_h}x{canvas_w} canvas"
             )
+        drone = field.drone
+        if drone.motion != "paper" or drone.tank_l is not None or drone.battery_s is not None:
+            # rewards are distance / speed legs of one open path: anything else would make the
+            # return disagree with score_tour
+            raise ValueError(
+                "the env flies the paper's model only (motion='paper', no tank or battery "
+                f"limit), got motion={drone.motion!r}, tank_l={drone.tank_l!r}, "
+                f"battery_s={drone.battery_s!r}"
+            )
         self.field = field
         self._speed = field.drone.speed_mps
         targets = np.asarray(field.targets, dtype=np.int64)

@@ -547,3 +547,17 @@ def test_scale_field_in_window_mode():
         total += reward
     assert env.observation_space.contains(obs)
     assert total == pytest.approx(-score_tour(fld, tuple(info["tour"])).flight_time_s)
+
+
+@pytest.mark.parametrize(
+    "drone",
+    [
+        agri_gym.DroneSpec(motion="stop-and-turn"),
+        agri_gym.DroneSpec(tank_l=10.0),
+        agri_gym.DroneSpec(battery_s=400.0),
+    ],
+    ids=["stop-and-turn", "tank", "battery"],
+)
+def test_models_the_env_does_not_fly_yet_are_refused(drone):
+    with pytest.raises(ValueError, match="paper"):
+        AgriSprayEnv(Field.rectangle(4, 4, drone=drone))
