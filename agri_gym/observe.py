@@ -195,8 +195,9 @@ class WindowObserver:
         self._pad = pad
         self._upos = self._upos_base.copy()
         summ = self._summary_base.copy()
-        self._summ = summ.reshape(len(SUMMARY_CHANNELS), *self.summary)
-        self._summ_flat = summ  # a view: blocks are updated in place, one scalar per move
+        # (channels, blocks): one scalar per move; no stored reshaped view, since a pickled
+        # view would come back as a separate copy
+        self._summ_flat = summ
         self._ucount = self._targets_per_block.tolist()
         start = env._current_pos
         r, c = env._t_row[start] + p, env._t_col[start] + p
@@ -246,7 +247,7 @@ class WindowObserver:
         np.minimum(legs * (1.0 / self._norm), 1.0, out=win[5], where=todo)
         return {
             "window": win,
-            "summary": self._summ.copy(),
+            "summary": self._summ_flat.reshape(len(SUMMARY_CHANNELS), *self.summary).copy(),
             "heading": env._heading.copy(),
             "position": np.array((r / self._rows, c / self._cols), dtype=np.float32),
             "coverage": np.array((1.0 - env._n_uncovered / env.field.n_targets,), np.float32),

@@ -561,3 +561,13 @@ def test_scale_field_in_window_mode():
 def test_models_the_env_does_not_fly_yet_are_refused(drone):
     with pytest.raises(ValueError, match="paper"):
         AgriSprayEnv(Field.rectangle(4, 4, drone=drone))
+
+
+def test_window_env_pickles_mid_episode(ring_field):
+    env = AgriSprayEnv(ring_field, observation="window", window=5)
+    env.reset(seed=1)
+    env.step(env.cell_to_action(1))
+    clone = pickle.loads(pickle.dumps(env))
+    a, b = env.step(env.cell_to_action(2)), clone.step(clone.cell_to_action(2))
+    assert a[1] == b[1] and a[4]["tour"] == b[4]["tour"] == (0, 1, 2)
+    assert all(np.array_equal(a[0][k], b[0][k]) for k in a[0])
