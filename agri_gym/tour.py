@@ -1,9 +1,12 @@
-"""The one scorer: flight time of a tour, and the only module that turns distance into time.
+"""The one scorer: flight time of a tour, with :mod:`agri_gym.motion` the only place that turns a
+path into time.
 
 A *tour* is the sequence of target cells (row-major indices) the UAV flies to, starting at the
 field's start cell: an open path with no return to base, as in the paper. Every planner, the
 env's rewards and every benchmark row get their flight time from here, so results are
-comparable apples to apples.
+comparable apples to apples. The flight time follows the field's motion model
+(``field.drone.motion``: ``"paper"`` distance / speed, or ``"stop-and-turn"``; see
+:mod:`agri_gym.motion`).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agri_gym import motion
 from agri_gym.field import CellKind, Field
 
 __all__ = [
@@ -42,6 +46,11 @@ def travel_time_matrix(field: Field) -> np.ndarray:
 
     Indexed like ``field.targets`` (row ``k`` is target cell ``field.targets[k]``). Read-only
     and cached per field. Planners optimise against it; they never report a score from it.
+
+    It is distance / speed under *both* motion models: under ``"stop-and-turn"`` it is a
+    planner's proxy, not the cost (a leg's time there depends on the legs around it). Planners
+    that optimise stop-and-turn use :func:`agri_gym.motion.path_cost_terms` or
+    :func:`agri_gym.motion.tour_time_s`.
     """
     field = _check_field(field)
     cached = _T_CACHE.get(field)
@@ -53,7 +62,7 @@ def travel_time_matrix(field: Field) -> np.ndarray:
 
 
 def leg_time_s(field: Field, a: int, b: int) -> float:
-    """Flight time of one leg between two target cells (``inf`` if either is not a target)."""
+    """Distance / speed of one leg between two target cells (``inf`` if either is not one)."""
     pos = field.target_position
     n = field.n_cells
     if not (0 <= a < n and 0 <= b < n) or pos[a] < 0 or pos[b] < 0:
@@ -88,14 +97,24 @@ class TourScore:
     Attributes:
         valid: the tour starts at the start cell and covers every target exactly once,
             with no other cells.
-        flight_time_s: total flight time of the legs in seconds; ``inf`` if a leg touches a
-            cell that is not a target (it cannot be flown as a spray leg).
+        flight_time_s: total flight time in seconds under the field's motion model; ``inf``
+            if a leg touches a cell that is not a target (it cannot be flown as a spray leg).
         distance_m: total flown distance in metres (``inf`` likewise).
         coverage: fraction of the field's targets the tour visits.
         n_targets: number of targets in the field.
-        leg_times_s: flight time of each leg, in order (``len(tour) - 1`` entries).
+        leg_times_s: what each leg adds to the flight time, in order (``len(tour) - 1``
+            entries): entry ``k`` is the flight time of the tour cut after leg ``k`` (the UAV at
+            rest there) minus that of the tour cut before it, so the entries add up to
+            ``flight_time_s`` (to rounding). Under ``"paper"`` that is the leg's distance /
+            speed. Under ``"stop-and-turn"`` a collinear leg that extends a run adds less than
+            one that turns, and a turn after a leg makes the *next* entry pay for the stop; the
+            env's reward is minus this increment. Legs from the first cell that is not a target
+            on are ``inf``.
         problems: human-readable reasons the tour is not valid (empty when valid).
         tour: the tour that was scored, as a tuple of ints.
+        runs: number of straight runs of the flown path (geometry: the same under both
+            models); 0 for a tour that cannot be flown or has no leg.
+        motion: the motion model it was scored under.
     """
 
     valid: bool
@@ -106,6 +125,8 @@ class TourScore:
     leg_times_s: tuple[float, ...]
     problems: tuple[str, ...]
     tour: tuple[int, ...]
+    runs: int = 0
+    motion: str = "paper"
 
 
 def _cells(cells: Sequence[int], limit: int = 10) -> str:
@@ -160,32 +181,77 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         if missing:
             problems.append(f"targets never visited: {_cells(missing)}")
 
+    runs = 0
     if len(cells) >= 2:
         if all_targets:
             legs = field.leg_distances_m(arr[:-1], arr[1:]) / field.drone.speed_mps
         else:
             legs = np.array([leg_time_s(field, a, b) for a, b in itertools.pairwise(cells)])
+        # paper: the legs as they always were (every published number depends on them)
         flight_time = float(legs.sum())
+        distance = flight_time * field.drone.speed_mps
+        if all_targets:
+            points, leg_end = motion.tour_polyline(field, arr)
+            timing = motion.path_timing(points, field.drone)
+            runs = timing.runs
+            if field.drone.motion != "paper":
+                flight_time = timing.flight_time_s
+                legs = np.diff(np.concatenate([[0.0], timing.vertex_times_s[leg_end]]))
+        elif field.drone.motion != "paper":
+            legs = _unflyable_increments(field, arr, legs)
     else:
         legs = np.zeros(0)
-        flight_time = 0.0
+        flight_time = distance = 0.0
     return TourScore(
         valid=not problems,
         flight_time_s=flight_time,
-        distance_m=flight_time * field.drone.speed_mps,
+        distance_m=distance,
         coverage=float(np.count_nonzero(counts)) / field.n_targets,
         n_targets=field.n_targets,
         leg_times_s=tuple(legs.tolist()),
         problems=tuple(problems),
         tour=cells,
+        runs=runs,
+        motion=field.drone.motion,
     )
 
 
-def lower_bound_s(field: Field) -> float:
-    """A lower bound on any valid tour's flight time: the minimum spanning tree of the targets.
+def _unflyable_increments(field: Field, arr: np.ndarray, legs: np.ndarray) -> np.ndarray:
+    """Stop-and-turn increments up to the first cell that is not a target, ``inf`` after."""
+    ok = np.flatnonzero(~np.isfinite(legs))
+    flyable = int(ok[0]) if ok.size else legs.size
+    out = np.full(legs.size, math.inf)
+    if flyable:
+        points, leg_end = motion.tour_polyline(field, arr[: flyable + 1])
+        times = motion.path_timing(points, field.drone).vertex_times_s[leg_end]
+        out[:flyable] = np.diff(np.concatenate([[0.0], times]))
+    return out
 
-    Every open tour is a spanning path, hence a spanning tree, so it can't be shorter than the
-    MST. On a full rectangle from a corner the bound is exact: ``(n - 1) * w / v``.
+
+def lower_bound_s(field: Field) -> float:
+    """A lower bound on any valid tour's flight time under the field's motion model.
+
+    Paper: the minimum spanning tree of the targets. Every open tour is a spanning path, hence
+    a spanning tree, so it can't be shorter than the MST. On a full rectangle from a corner the
+    bound is exact: ``(n - 1) * w / v``.
+
+    Stop-and-turn: ``MST / v + q o(K s) + o(r s)`` with ``n - 1 = q K + r`` (``0 <= r < K``)
+    and ``o(d) = t(d) - d/v`` the overhead of a run (:func:`agri_gym.motion.run_overhead_s`).
+    Proof: a tour's time is ``sum_runs t(d_i) = D / v + sum_runs o(d_i)`` with ``D >= MST``.
+    Give each target but the start to the run that flies into it (the run holding the last
+    segment of the leg ending there). A run is straight, so the ``k_i`` targets it gets are
+    distinct centres on one line, other than the run's first point; with ``L`` the most
+    target centres on one line, ``k_i <= K`` where ``K = L - 1`` without obstacles (a run
+    starts at a centre) and ``K = L`` with them (it may start at a detour's corner). Centres
+    on a line are ``>= w`` apart and a corner is ``>= w / sqrt(2)`` from a centre, so
+    ``d_i >= k_i s`` with ``s = w`` (``w / sqrt(2)`` with obstacles). ``o`` is non-decreasing,
+    so ``sum o(d_i) >= sum o(k_i s)`` over integers ``k_i <= K`` adding up to ``n - 1``; ``o``
+    is concave with ``o(0) = 0``, so merging two parts (or moving units from a smaller to a
+    larger part) never increases that sum, and it is smallest with ``q`` parts of ``K`` and
+    one of ``r``. ``L`` is bounded by the most targets in a row, in a column, and (any other
+    line meets each row and column at most once) the smaller of the numbers of rows and
+    columns holding targets. On the 6x6 from a corner (5 m, 5 m/s, 2.5 m/s^2) it is
+    ``35 + 7 * 2 = 49 s`` against the serpentine's 56.14 s.
     """
     field = _check_field(field)
     cached = _LB_CACHE.get(field)
@@ -195,5 +261,24 @@ def lower_bound_s(field: Field) -> float:
         times = travel_time_matrix(field)
         # csgraph treats zeros as missing edges; distinct cells are never at distance zero.
         cached = float(minimum_spanning_tree(times).sum())
+        if field.drone.motion != "paper" and field.n_targets > 1:
+            cached += _runs_bound_s(field)
         _LB_CACHE[field] = cached
     return cached
+
+
+def _runs_bound_s(field: Field) -> float:
+    """The stop-and-turn part of :func:`lower_bound_s`: ``q o(K s) + o(r s)``."""
+    grid = np.asarray(field.kind_grid) == CellKind.TARGET
+    per_row, per_col = grid.sum(axis=1), grid.sum(axis=0)
+    line = max(
+        int(per_row.max()),
+        int(per_col.max()),
+        min(int(np.count_nonzero(per_row)), int(np.count_nonzero(per_col))),
+    )
+    obstacles = field.has_obstacles
+    k_max = line if obstacles else line - 1
+    spacing = field.cell_width_m / (math.sqrt(2.0) if obstacles else 1.0)
+    q, r = divmod(field.n_targets - 1, k_max)
+    overhead = motion.run_overhead_s(np.array([k_max * spacing, r * spacing]), field.drone)
+    return float(q * overhead[0] + overhead[1])

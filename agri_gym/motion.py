@@ -1,0 +1,468 @@
+"""Motion models: the one place that turns a flown path into seconds.
+
+The scorer (:mod:`agri_gym.tour`) asks this module how long a path takes; nothing else in the
+project converts a path into time. Two models, chosen by ``field.drone.motion``:
+
+``"paper"``
+    distance / speed, no cost for turning (the paper's model, the default).
+``"stop-and-turn"``
+    a multirotor flying waypoints. The flown path is the polyline through the waypoints (cell
+    centres plus the bend points of obstacle detours). Consecutive segments with the same
+    heading (collinear, same direction, within :data:`HEADING_TOL_RAD`) form one straight
+    *run*; the UAV stops at every change of heading and is at rest at the start and the end.
+    Each run of length ``d`` is flown rest to rest:
+
+    * trapezoid (``jerk_mps3=None``): ``t(d) = d/v + v/a`` if ``d >= v^2/a``, else
+      ``2 sqrt(d/a)``;
+    * S-curve (``jerk_mps3=j``): the time-optimal rest-to-rest profile with ``|jerk| <= j``,
+      ``|accel| <= a``, ``speed <= v`` (seven phases of constant jerk; see :func:`speed_phases`).
+      With ``v j >= a^2`` a long run takes ``d/v + v/a + a/j``; the cases where ``v`` or ``a``
+      is not reached are in :func:`rest_to_rest_time_s`.
+
+    Flight time = the sum over runs. A zero-length segment (a cell repeated in a row) has no
+    heading: it neither ends nor extends a run.
+
+Planners never score, but they must optimise the model they are scored on: :func:`tour_time_s`
+is the exact objective (the numbers :func:`agri_gym.score_tour` reports), and
+:func:`path_cost_terms` decomposes it into terms over two, three and four consecutive cells for
+formulations that need local terms (QUBO, DP, GA, decomposition).
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from agri_gym.field import DroneSpec, Field
+
+__all__ = [
+    "HEADING_TOL_RAD",
+    "PathCostTerms",
+    "PathTiming",
+    "full_run_m",
+    "path_cost_terms",
+    "path_timing",
+    "rest_to_rest_time_s",
+    "run_overhead_s",
+    "speed_phases",
+    "split_runs",
+    "stop_overhead_s",
+    "tour_polyline",
+    "tour_time_s",
+]
+
+#: Two consecutive segments belong to one run when their headings differ by at most this.
+HEADING_TOL_RAD = 1e-9
+# A leg whose obstacle-aware distance exceeds the straight distance by more than this (relative)
+# is looked up as a detour polyline. False alarms only cost time (a collinear polyline merges
+# back into one run), so the threshold sits just above the rounding of the two distances.
+_DETOUR_RTOL = 1e-13
+
+
+# ------------------------------------------------------------------------- one run, rest to rest
+def _accel_time(v: float, a: float, j: float | None) -> float:
+    """Time to reach cruise speed from rest (and to brake from it)."""
+    if j is None:
+        return v / a
+    return v / a + a / j if v * j >= a * a else 2.0 * math.sqrt(v / j)
+
+
+def full_run_m(drone: DroneSpec) -> float:
+    """Shortest run that reaches cruise speed (``v^2/a`` for the trapezoid)."""
+    return drone.speed_mps * _accel_time(drone.speed_mps, drone.accel_mps2, drone.jerk_mps3)
+
+
+def stop_overhead_s(drone: DroneSpec) -> float:
+    """What one stop costs on a long run: ``t(d) - d/v`` for ``d >= full_run_m`` (``v/a``)."""
+    return _accel_time(drone.speed_mps, drone.accel_mps2, drone.jerk_mps3)
+
+
+def rest_to_rest_time_s(
+    distance_m: float | np.ndarray, speed: float, accel: float, jerk: float | None = None
+) -> np.ndarray:
+    """Time-optimal rest-to-rest time of straight runs (vectorised over ``distance_m``).
+
+    Trapezoid: ``d/v + v/a`` when ``d >= v^2/a``, else ``2 sqrt(d/a)``. S-curve with jerk
+    ``j``: ``T_a`` = the time to reach ``v`` (``v/a + a/j`` if ``v j >= a^2``, else
+    ``2 sqrt(v/j)``); ``d >= v T_a``: ``d/v + T_a``; else the peak speed ``v_p < v`` is
+    reached with acceleration ``a`` if ``d >= 2 a^3/j^2`` (``v_p^2/a + v_p a/j = d``, time
+    ``2 (v_p/a + a/j)``), otherwise with pure jerk phases (time ``4 (d / 2j)^(1/3)``).
+    """
+    d = np.asarray(distance_m, dtype=float)
+    if not np.isfinite(d).all() or (d < 0).any():
+        raise ValueError("run distances must be finite and non-negative")
+    v, a = float(speed), float(accel)
+    ta = _accel_time(v, a, jerk)
+    long = d >= v * ta
+    if jerk is None:
+        return np.where(long, d / v + ta, 2.0 * np.sqrt(d / a))
+    j = float(jerk)
+    # v_p from v_p^2/a + v_p a/j = d, written without cancellation for large j.
+    root = np.sqrt((a * a / j) ** 2 + 4.0 * a * d)
+    vp = 2.0 * a * d / np.where(root > 0, a * a / j + root, 1.0)
+    mid = 2.0 * (vp / a + a / j)
+    short = 4.0 * np.cbrt(d / (2.0 * j))
+    return np.where(long, d / v + ta, np.where(d >= 2.0 * a**3 / j**2, mid, short))
+
+
+def run_overhead_s(distance_m: float | np.ndarray, drone: DroneSpec) -> np.ndarray:
+    """``t(d) - d/v`` under the drone's stop-and-turn profile: the price of the run's stops.
+
+    Non-decreasing and concave in ``d``, zero at ``d = 0``, equal to :func:`stop_overhead_s`
+    from :func:`full_run_m` on (``tests/test_motion.py`` checks these on a fine grid).
+    """
+    d = np.asarray(distance_m, dtype=float)
+    t = rest_to_rest_time_s(d, drone.speed_mps, drone.accel_mps2, drone.jerk_mps3)
+    return t - d / drone.speed_mps
+
+
+def speed_phases(
+    distance_m: float, speed: float, accel: float, jerk: float | None = None
+) -> tuple[tuple[float, float, float], ...]:
+    """The profile of one rest-to-rest run as ``(duration_s, accel_at_start, jerk)`` phases.
+
+    Trapezoid: accelerate at ``a``, cruise, brake at ``a`` (3 phases). S-curve: the seven
+    constant-jerk phases ``+j, 0, -j, cruise, -j, 0, +j`` (durations may be zero). For drawing
+    and for checking the closed form; the scorer uses :func:`rest_to_rest_time_s`.
+    """
+    d, v, a = float(distance_m), float(speed), float(accel)
+    if not math.isfinite(d) or d < 0:
+        raise ValueError(f"distance_m must be finite and non-negative, got {distance_m!r}")
+    if jerk is None:
+        vp = min(v, math.sqrt(a * d))
+        if vp == 0.0:
+            return ((0.0, a, 0.0), (0.0, 0.0, 0.0), (0.0, -a, 0.0))
+        t1 = vp / a
+        return ((t1, a, 0.0), (d / vp - t1, 0.0, 0.0), (t1, -a, 0.0))
+    j = float(jerk)
+    if d >= v * _accel_time(v, a, j):
+        vp = v
+    elif d >= 2.0 * a**3 / j**2:
+        vp = 2.0 * a * d / (a * a / j + math.sqrt((a * a / j) ** 2 + 4.0 * a * d))
+    else:
+        vp = j * (d / (2.0 * j)) ** (2.0 / 3.0)
+    ap = min(a, math.sqrt(vp * j))
+    if ap == 0.0:
+        return tuple((0.0, 0.0, s * j) for s in (1, 0, -1, 0, -1, 0, 1))
+    t1 = ap / j
+    t2 = max(0.0, vp / ap - t1)
+    t4 = max(0.0, d / vp - (2.0 * t1 + t2))
+    return (
+        (t1, 0.0, j),
+        (t2, ap, 0.0),
+        (t1, ap, -j),
+        (t4, 0.0, 0.0),
+        (t1, 0.0, -j),
+        (t2, -ap, 0.0),
+        (t1, -ap, j),
+    )
+
+
+# ---------------------------------------------------------------------------- a whole polyline
+def split_runs(
+    points: np.ndarray, stop_at: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Group the segments of a polyline into straight runs.
+
+    Args:
+        points: ``(P, 2)`` vertices in metres.
+        stop_at: optional ``(P,)`` booleans: vertices where the UAV must stop even if the path
+            goes on straight (a landing at the station).
+
+    Returns:
+        ``(segment_run, lengths, n_runs)``: the run index of every segment (``P - 1``), the
+        segment lengths, and the number of runs (0 when every segment has zero length).
+    """
+    pts = np.asarray(points, dtype=float)
+    seg = np.diff(pts, axis=0)
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    idx = np.flatnonzero(length > 0)
+    if idx.size == 0:
+        return np.zeros(seg.shape[0], dtype=np.int64), length, 0
+    u = seg[idx]
+    cross = u[1:, 0] * u[:-1, 1] - u[1:, 1] * u[:-1, 0]
+    dot = (u[1:] * u[:-1]).sum(axis=1)
+    new_run = np.ones(idx.size, dtype=bool)
+    new_run[1:] = np.arctan2(np.abs(cross), dot) > HEADING_TOL_RAD
+    if stop_at is not None:
+        stops = np.concatenate([[0], np.cumsum(np.asarray(stop_at, dtype=bool))])
+        # a stop at any vertex from the end of the previous moving segment to this one's start
+        new_run[1:] |= stops[idx[1:] + 1] > stops[idx[:-1] + 1]
+    run_nz = np.cumsum(new_run) - 1
+    seg_run = np.full(seg.shape[0], -1, dtype=np.int64)
+    seg_run[idx] = run_nz
+    seg_run = np.maximum.accumulate(seg_run)
+    seg_run[seg_run < 0] = 0
+    return seg_run, length, int(run_nz[-1]) + 1
+
+
+@dataclass(frozen=True)
+class PathTiming:
+    """How long a polyline takes under a motion model.
+
+    Attributes:
+        flight_time_s: total time, at rest at both ends.
+        runs: number of straight runs (pure geometry, the same under both models).
+        run_lengths_m: length of each run.
+        vertex_times_s: for every vertex, the flight time of the path cut there (as if the
+            UAV stopped there); the last entry is ``flight_time_s``.
+    """
+
+    flight_time_s: float
+    runs: int
+    run_lengths_m: np.ndarray
+    vertex_times_s: np.ndarray
+
+
+def path_timing(
+    points: np.ndarray, drone: DroneSpec, stop_at: np.ndarray | None = None
+) -> PathTiming:
+    """Time a polyline (``(P, 2)`` metres) under ``drone.motion``; see :func:`split_runs`."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"points must be a (P, 2) array, got shape {pts.shape}")
+    seg_run, length, n_runs = split_runs(pts, stop_at)
+    cum = np.concatenate([[0.0], np.cumsum(length)])
+    if n_runs == 0:
+        return PathTiming(0.0, 0, np.zeros(0), np.zeros(len(pts)))
+    # first vertex of each run, and the cumulative length there
+    first_seg = np.flatnonzero(np.diff(np.concatenate([[-1], seg_run])) > 0)
+    base = cum[first_seg]
+    partial = cum[1:] - base[seg_run]
+    last_vertex = np.concatenate([first_seg[1:], [len(pts) - 1]])
+    run_len = cum[last_vertex] - base
+    if drone.motion == "paper":
+        times = cum / drone.speed_mps
+        return PathTiming(float(times[-1]), n_runs, run_len, times)
+    v, a, j = drone.speed_mps, drone.accel_mps2, drone.jerk_mps3
+    done = np.concatenate([[0.0], np.cumsum(rest_to_rest_time_s(run_len, v, a, j))])
+    times = np.concatenate([[0.0], done[seg_run] + rest_to_rest_time_s(partial, v, a, j)])
+    return PathTiming(float(times[-1]), n_runs, run_len, times)
+
+
+def tour_polyline(field: Field, cells: Sequence[int] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The flown polyline of a tour of target cells, and the vertex where each leg ends.
+
+    Straight legs come from the cell centres; a leg longer than the straight line is looked up
+    with ``field.leg_waypoints_m`` and its bend points are inserted.
+
+    Returns:
+        ``(points, leg_end)``: ``(P, 2)`` vertices in metres and ``(len(cells) - 1,)`` vertex
+        indices.
+    """
+    arr = np.asarray(cells, dtype=np.int64)
+    w = field.cell_width_m
+    r, c = np.divmod(arr, field.cols)
+    centres = np.stack([(c + 0.5) * w, (r + 0.5) * w], axis=1)
+    if arr.size < 2:
+        return centres, np.zeros(0, dtype=np.int64)
+    dist = field.leg_distances_m(arr[:-1], arr[1:])
+    d = np.diff(centres, axis=0)
+    euclid = np.hypot(d[:, 0], d[:, 1])
+    detour = np.flatnonzero(dist > euclid * (1.0 + _DETOUR_RTOL) + 1e-12)
+    counts = np.zeros(arr.size - 1, dtype=np.int64)
+    if detour.size == 0:
+        return centres, np.arange(1, arr.size)
+    where: list[int] = []
+    bends: list[tuple[float, float]] = []
+    for k in detour.tolist():
+        inner = field.leg_waypoints_m(int(arr[k]), int(arr[k + 1]))[1:-1]
+        counts[k] = len(inner)
+        where.extend([k + 1] * len(inner))
+        bends.extend(inner)
+    if not bends:
+        return centres, np.arange(1, arr.size)
+    points = np.insert(centres, where, np.asarray(bends, dtype=float), axis=0)
+    return points, np.arange(1, arr.size) + np.cumsum(counts)
+
+
+def tour_time_s(field: Field, cells: Sequence[int] | np.ndarray) -> float:
+    """Flight time of a tour of *target* cells under the field's motion model.
+
+    The planners' exact objective: the same number :func:`agri_gym.score_tour` reports for a
+    tour of targets (under ``"paper"`` up to summation order). Planners optimise it; the
+    reported score always comes from the scorer.
+    """
+    points, _ = tour_polyline(field, cells)
+    return path_timing(points, field.drone).flight_time_s
+
+
+# ---------------------------------------------------------------------- local terms for planners
+@dataclass(frozen=True)
+class _Leg:
+    straight: bool  # one run (no real bend)
+    first_dir: tuple[float, float]
+    last_dir: tuple[float, float]
+    first_len: float  # length of the leg's first run
+    last_len: float  # ... and of its last run
+    inner_s: float  # exact overhead of the runs strictly inside the leg
+
+
+_LEGS: weakref.WeakKeyDictionary[Field, dict[tuple[int, int], _Leg]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _turn(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Whether the heading changes from direction ``u`` to ``v`` (both ``(..., 2)``)."""
+    cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    dot = (u * v).sum(axis=-1)
+    return np.arctan2(np.abs(cross), dot) > HEADING_TOL_RAD
+
+
+@dataclass(frozen=True)
+class PathCostTerms:
+    """Flight time as local terms over 2, 3 and 4 consecutive targets, for planners.
+
+    Cells are *positions* (indices into ``field.targets``, like :func:`travel_time_matrix`);
+    ``-1`` stands for "at rest" before the first and after the last target. For an order
+    ``o_0 .. o_{n-1}`` padded as ``p = (-1, o_0, ..., o_{n-1}, -1)``::
+
+        T ~= sum_k pair_s(o_k, o_{k+1})                  (legs)
+           + sum_k turn_s(p_k, p_{k+1}, p_{k+2})         (k = 0 .. n-1: a stop at the middle)
+           + sum_k hop_s(p_k, p_{k+1}, p_{k+2}, p_{k+3}) (k = 0 .. n-2: a one-leg run)
+
+    Accounting: every run costs its length / v plus its overhead ``o(d) = t(d) - d/v``. A run
+    starting on a straight leg is charged ``stop_s`` (the long-run overhead, ``v/a``) by
+    ``turn_s`` at its first cell; ``hop_s`` replaces that by the exact ``o(d)`` when the run
+    is that single straight leg (stops at both ends, a degree-4 term). Runs that start or end
+    at a detour's bend are known from the leg alone and are charged exactly, except the leg's
+    last run, which may continue into the next leg: ``pair_s`` charges it ``stop_s`` and
+    ``turn_s`` corrects it when it ends at the leg's end.
+
+    The only approximation: a run made of two or more pieces (legs or detour end runs) is
+    charged ``stop_s >= o(d)``. So the sum is an upper bound on the flight time, and it is
+    exact (:attr:`exact`) when no such run can be shorter than :func:`full_run_m`: two
+    pieces are at least ``2 w`` long without obstacles and ``sqrt(2) w`` with them. Without
+    ``hop_s`` the sum is still an upper bound, off by ``stop_s - o(d)`` per one-leg run.
+
+    Under ``"paper"``, ``pair_s`` is distance / speed and the other terms are zero.
+
+    Attributes:
+        field: the field.
+        stop_s: the overhead of a long run (:func:`stop_overhead_s`); 0 under ``"paper"``.
+        exact: whether the sum equals :func:`tour_time_s` for every tour.
+    """
+
+    field: Field
+    stop_s: float
+    exact: bool
+
+    def _leg(self, a: int, b: int) -> _Leg:
+        cache = _LEGS.setdefault(self.field, {})
+        leg = cache.get((a, b))
+        if leg is None:
+            fld = self.field
+            pts = np.asarray(fld.leg_waypoints_m(int(fld.targets[a]), int(fld.targets[b])))
+            seg_run, length, n_runs = split_runs(pts)
+            seg = np.diff(pts, axis=0)
+            moving = np.flatnonzero(length > 0)
+            first, last = seg[moving[0]], seg[moving[-1]]
+            run_len = np.bincount(seg_run, weights=length, minlength=n_runs)
+            inner = run_overhead_s(run_len[1:-1], fld.drone).sum() if n_runs > 2 else 0.0
+            leg = _Leg(
+                n_runs == 1,
+                (float(first[0]), float(first[1])),
+                (float(last[0]), float(last[1])),
+                float(run_len[0]),
+                float(run_len[-1]),
+                float(inner),
+            )
+            cache[a, b] = leg
+        return leg
+
+    def _legs(self, a: np.ndarray, b: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-leg shape, vectorised; straight legs need no lookup."""
+        fld = self.field
+        a, b = np.broadcast_arrays(np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64))
+        ok = (a >= 0) & (b >= 0)
+        ca, cb = fld.targets[np.where(ok, a, 0)], fld.targets[np.where(ok, b, 0)]
+        w = fld.cell_width_m
+        delta = np.stack(
+            [(cb % fld.cols - ca % fld.cols) * w, (cb // fld.cols - ca // fld.cols) * w], -1
+        ).astype(float)
+        euclid = np.hypot(delta[..., 0], delta[..., 1])
+        dist = np.where(ok, fld.leg_distances_m(ca.ravel(), cb.ravel()).reshape(a.shape), 0.0)
+        out = {
+            "dist": dist,
+            "straight": np.ones(a.shape, dtype=bool),
+            "first_dir": delta.copy(),
+            "last_dir": delta.copy(),
+            "first_len": euclid.copy(),
+            "last_len": euclid.copy(),
+            "inner_s": np.zeros(a.shape),
+        }
+        for k in np.argwhere(ok & (dist > euclid * (1.0 + _DETOUR_RTOL) + 1e-12)):
+            key = tuple(k)
+            leg = self._leg(int(a[key]), int(b[key]))
+            out["straight"][key] = leg.straight
+            out["first_dir"][key] = leg.first_dir
+            out["last_dir"][key] = leg.last_dir
+            out["first_len"][key] = leg.first_len
+            out["last_len"][key] = leg.last_len
+            out["inner_s"][key] = leg.inner_s
+        return out
+
+    def _o(self, d: np.ndarray) -> np.ndarray:
+        return run_overhead_s(d, self.field.drone)
+
+    def pair_s(self, i: np.ndarray | int, j: np.ndarray | int) -> np.ndarray:
+        """Leg term: distance / v, plus the overheads of the runs the leg's bends create."""
+        legs = self._legs(np.asarray(i), np.asarray(j))
+        base = legs["dist"] / self.field.drone.speed_mps
+        if self.stop_s == 0.0:
+            return base
+        return base + np.where(legs["straight"], 0.0, legs["inner_s"] + self.stop_s)
+
+    def turn_s(self, i: np.ndarray | int, j: np.ndarray | int, k: np.ndarray | int) -> np.ndarray:
+        """Stop term at ``j`` between legs ``i -> j`` and ``j -> k`` (``-1``: at rest)."""
+        i, j, k = np.broadcast_arrays(*(np.asarray(x, dtype=np.int64) for x in (i, j, k)))
+        if self.stop_s == 0.0:
+            return np.zeros(i.shape)
+        into, out = self._legs(i, j), self._legs(j, k)
+        stop = (i < 0) | (k < 0)
+        stop |= ~stop & _turn(into["last_dir"], out["first_dir"])
+        new_run = np.where(out["straight"], self.stop_s, self._o(out["first_len"]))
+        ends = np.where(into["straight"], 0.0, self._o(into["last_len"]) - self.stop_s)
+        return np.where(stop & (k >= 0), new_run, 0.0) + np.where(stop & (i >= 0), ends, 0.0)
+
+    def hop_s(
+        self,
+        h: np.ndarray | int,
+        i: np.ndarray | int,
+        j: np.ndarray | int,
+        k: np.ndarray | int,
+    ) -> np.ndarray:
+        """One-leg-run term: ``o(d) - stop_s`` when the straight leg ``i -> j`` is a whole run."""
+        h, i, j, k = np.broadcast_arrays(*(np.asarray(x, dtype=np.int64) for x in (h, i, j, k)))
+        if self.stop_s == 0.0:
+            return np.zeros(h.shape)
+        before, leg, after = self._legs(h, i), self._legs(i, j), self._legs(j, k)
+        stop_i = (h < 0) | _turn(before["last_dir"], leg["first_dir"])
+        stop_j = (k < 0) | _turn(leg["last_dir"], after["first_dir"])
+        value = self._o(leg["dist"]) - self.stop_s
+        return np.where(leg["straight"] & stop_i & stop_j & (i >= 0) & (j >= 0), value, 0.0)
+
+    def total_s(self, order: Sequence[int] | np.ndarray, *, hops: bool = True) -> float:
+        """The sum of the terms for one order of positions (``hops=False``: drop ``hop_s``)."""
+        o = np.asarray(order, dtype=np.int64)
+        p = np.concatenate([[-1], o, [-1]])
+        total = float(self.pair_s(o[:-1], o[1:]).sum()) if o.size > 1 else 0.0
+        total += float(self.turn_s(p[:-2], p[1:-1], p[2:]).sum())
+        if hops and o.size > 1:
+            total += float(self.hop_s(p[:-3], p[1:-2], p[2:-1], p[3:]).sum())
+        return total
+
+
+def path_cost_terms(field: Field) -> PathCostTerms:
+    """The local cost terms of ``field`` under its motion model (see :class:`PathCostTerms`)."""
+    if not isinstance(field, Field):
+        raise ValueError(f"expected an agri_gym.Field, got {type(field).__name__}")
+    if field.drone.motion == "paper":
+        return PathCostTerms(field, 0.0, True)
+    piece = field.cell_width_m * (math.sqrt(2.0) if field.has_obstacles else 2.0)
+    return PathCostTerms(field, stop_overhead_s(field.drone), piece >= full_run_m(field.drone))
