@@ -112,8 +112,11 @@ def rest_to_rest_time_s(
 def run_overhead_s(distance_m: float | np.ndarray, drone: DroneSpec) -> np.ndarray:
     """``t(d) - d/v`` under the drone's stop-and-turn profile: the price of the run's stops.
 
-    Non-decreasing and concave in ``d``, zero at ``d = 0``, equal to :func:`stop_overhead_s`
-    from :func:`full_run_m` on (``tests/test_motion.py`` checks these on a fine grid).
+    Zero at ``d = 0``, concave on ``[0, full_run_m]`` and equal to :func:`stop_overhead_s`
+    from :func:`full_run_m` on. Trapezoid: non-decreasing, so never above ``v/a``. S-curve:
+    in the pure-jerk regime ``dt/dd = (2/3) / v_p``, so the overhead peaks *above* its
+    long-run value for runs a little shorter than :func:`full_run_m` (``tests/test_motion.py``
+    checks these on a fine grid).
     """
     d = np.asarray(distance_m, dtype=float)
     t = rest_to_rest_time_s(d, drone.speed_mps, drone.accel_mps2, drone.jerk_mps3)
@@ -302,9 +305,7 @@ class _Leg:
     inner_s: float  # exact overhead of the runs strictly inside the leg
 
 
-_LEGS: weakref.WeakKeyDictionary[Field, dict[tuple[int, int], _Leg]] = (
-    weakref.WeakKeyDictionary()
-)
+_LEGS: weakref.WeakKeyDictionary[Field, dict[tuple[int, int], _Leg]] = weakref.WeakKeyDictionary()
 
 
 def _turn(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -335,10 +336,13 @@ class PathCostTerms:
     ``turn_s`` corrects it when it ends at the leg's end.
 
     The only approximation: a run made of two or more pieces (legs or detour end runs) is
-    charged ``stop_s >= o(d)``. So the sum is an upper bound on the flight time, and it is
-    exact (:attr:`exact`) when no such run can be shorter than :func:`full_run_m`: two
-    pieces are at least ``2 w`` long without obstacles and ``sqrt(2) w`` with them. Without
-    ``hop_s`` the sum is still an upper bound, off by ``stop_s - o(d)`` per one-leg run.
+    charged ``stop_s`` instead of ``o(d)``. It is exact (:attr:`exact`) when no such run can
+    be shorter than :func:`full_run_m`: two pieces are at least ``2 w`` long without
+    obstacles and ``sqrt(2) w`` with them. Under the trapezoid ``o(d) <= stop_s``, so the sum
+    is also an upper bound on the flight time, with or without ``hop_s`` (without it, off by
+    ``stop_s - o(d)`` per one-leg run). Under the S-curve ``o`` can exceed ``stop_s`` on
+    runs a little shorter than :func:`full_run_m` (see :func:`run_overhead_s`): there the
+    sum is an approximation, unless :attr:`exact`.
 
     Under ``"paper"``, ``pair_s`` is distance / speed and the other terms are zero.
 

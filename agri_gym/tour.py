@@ -1,5 +1,4 @@
-"""The one scorer: flight time of a tour, with :mod:`agri_gym.motion` the only place that turns a
-path into time.
+"""The one scorer: flight time of a tour (with :mod:`agri_gym.motion`, the path-to-time rules).
 
 A *tour* is the sequence of target cells (row-major indices) the UAV flies to, starting at the
 field's start cell: an open path with no return to base, as in the paper. Every planner, the
@@ -235,8 +234,10 @@ def lower_bound_s(field: Field) -> float:
     a spanning tree, so it can't be shorter than the MST. On a full rectangle from a corner the
     bound is exact: ``(n - 1) * w / v``.
 
-    Stop-and-turn: ``MST / v + q o(K s) + o(r s)`` with ``n - 1 = q K + r`` (``0 <= r < K``)
-    and ``o(d) = t(d) - d/v`` the overhead of a run (:func:`agri_gym.motion.run_overhead_s`).
+    Stop-and-turn: ``MST / v + q g(K s) + g(r s)`` with ``n - 1 = q K + r`` (``0 <= r < K``),
+    ``o(d) = t(d) - d/v`` the overhead of a run (:func:`agri_gym.motion.run_overhead_s`) and
+    ``g(x) = min(o(x), o_long)`` its least value over ``d >= x`` (``o_long`` the long-run
+    overhead ``v/a``; under the trapezoid ``g = o``).
     Proof: a tour's time is ``sum_runs t(d_i) = D / v + sum_runs o(d_i)`` with ``D >= MST``.
     Give each target but the start to the run that flies into it (the run holding the last
     segment of the leg ending there). A run is straight, so the ``k_i`` targets it gets are
@@ -244,10 +245,11 @@ def lower_bound_s(field: Field) -> float:
     target centres on one line, ``k_i <= K`` where ``K = L - 1`` without obstacles (a run
     starts at a centre) and ``K = L`` with them (it may start at a detour's corner). Centres
     on a line are ``>= w`` apart and a corner is ``>= w / sqrt(2)`` from a centre, so
-    ``d_i >= k_i s`` with ``s = w`` (``w / sqrt(2)`` with obstacles). ``o`` is non-decreasing,
-    so ``sum o(d_i) >= sum o(k_i s)`` over integers ``k_i <= K`` adding up to ``n - 1``; ``o``
-    is concave with ``o(0) = 0``, so merging two parts (or moving units from a smaller to a
-    larger part) never increases that sum, and it is smallest with ``q`` parts of ``K`` and
+    ``d_i >= k_i s`` with ``s = w`` (``w / sqrt(2)`` with obstacles). So
+    ``o(d_i) >= g(k_i s)``, where ``g`` is non-decreasing and concave with ``g(0) = 0`` (``o``
+    is concave on ``[0, full_run_m]`` and constant after it), and ``sum g(k_i s)`` over
+    integers ``k_i <= K`` adding up to ``n - 1`` never grows when two parts merge (or units
+    move from a smaller part to a larger one): it is smallest with ``q`` parts of ``K`` and
     one of ``r``. ``L`` is bounded by the most targets in a row, in a column, and (any other
     line meets each row and column at most once) the smaller of the numbers of rows and
     columns holding targets. On the 6x6 from a corner (5 m, 5 m/s, 2.5 m/s^2) it is
@@ -268,7 +270,7 @@ def lower_bound_s(field: Field) -> float:
 
 
 def _runs_bound_s(field: Field) -> float:
-    """The stop-and-turn part of :func:`lower_bound_s`: ``q o(K s) + o(r s)``."""
+    """The stop-and-turn part of :func:`lower_bound_s`: ``q g(K s) + g(r s)``."""
     grid = np.asarray(field.kind_grid) == CellKind.TARGET
     per_row, per_col = grid.sum(axis=1), grid.sum(axis=0)
     line = max(
@@ -281,4 +283,5 @@ def _runs_bound_s(field: Field) -> float:
     spacing = field.cell_width_m / (math.sqrt(2.0) if obstacles else 1.0)
     q, r = divmod(field.n_targets - 1, k_max)
     overhead = motion.run_overhead_s(np.array([k_max * spacing, r * spacing]), field.drone)
-    return float(q * overhead[0] + overhead[1])
+    least = np.minimum(overhead, motion.stop_overhead_s(field.drone))
+    return float(q * least[0] + least[1])
