@@ -51,6 +51,7 @@ def test_dp_equals_brute_force(fld):
 def test_dp_on_the_obstacle_ring(ring_field):
     fld = ring_field.with_drone(SAT)
     order, value = stop_and_turn_dp(fld)
+    assert score_tour(fld, [int(fld.targets[k]) for k in order]).valid
     assert value == pytest.approx(brute_force(fld), abs=1e-9)
     # the ring flown round: three 10 m sides and a 5 m one
     assert value == pytest.approx(3 * 4.0 + 2 * math.sqrt(2))
@@ -125,3 +126,4 @@ def test_best_serpentine_picks_the_way_in_from_the_start():
     tour, detail = serpentine_best(fld)
     options = {score_tour(fld, t).flight_time_s for _, t in serpentine_candidates(fld)}
     assert len(options) > 1 and score_tour(fld, tour).flight_time_s == min(options)
+    assert detail == {**detail, "orientation": "rows", "start_line_first": "low"}
