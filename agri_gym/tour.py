@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agri_gym import motion
+from agri_gym import mission, motion
 from agri_gym.field import CellKind, Field
 
 __all__ = [
@@ -114,6 +114,12 @@ class TourScore:
         runs: number of straight runs of the flown path (geometry: the same under both
             models); 0 for a tour that cannot be flown or has no leg.
         motion: the motion model it was scored under.
+        sorties: number of sorties as parsed (:mod:`agri_gym.mission`): 1 for an open path.
+        mission_time_s: ``flight_time_s + turnaround_s * (sorties - 1)`` when the tank or the
+            battery is limited; ``flight_time_s`` otherwise. Benchmarks rank by it.
+        sortie_times_s: flight time of each sortie (the UAV lands at the station between them,
+            so they add up to ``flight_time_s``); empty when the tour cannot be flown.
+        sortie_doses_l: litres each sortie sprays (the first one includes the start's dose).
     """
 
     valid: bool
@@ -126,6 +132,10 @@ class TourScore:
     tour: tuple[int, ...]
     runs: int = 0
     motion: str = "paper"
+    sorties: int = 1
+    mission_time_s: float = 0.0
+    sortie_times_s: tuple[float, ...] = ()
+    sortie_doses_l: tuple[float, ...] = ()
 
 
 def _cells(cells: Sequence[int], limit: int = 10) -> str:
@@ -171,8 +181,15 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         if free:
             problems.append(f"free cells (not spray targets): {_cells(free)}")
 
-    counts = np.bincount(pos[target_cells], minlength=field.n_targets)
-    if target_cells.size != field.n_targets or counts.max(initial=0) > 1 or counts.min() == 0:
+    # later visits of the start are returns to the station (mission.py), not repeated targets
+    is_return = np.zeros(arr.size, dtype=bool)
+    if arr.size and arr[0] == field.start:
+        is_return[1:] = arr[1:] == field.start
+    n_returns = int(is_return.sum())
+    counted = arr[~is_return & in_range_mask]
+    counted = counted[kinds[~is_return[in_range_mask]] == CellKind.TARGET]
+    counts = np.bincount(pos[counted], minlength=field.n_targets)
+    if counted.size != field.n_targets or counts.max(initial=0) > 1 or counts.min() == 0:
         repeated = field.targets[counts > 1].tolist()
         missing = field.targets[counts == 0].tolist()
         if repeated:
@@ -181,6 +198,7 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
             problems.append(f"targets never visited: {_cells(missing)}")
 
     runs = 0
+    sortie_times: tuple[float, ...] = ()
     if len(cells) >= 2:
         if all_targets:
             legs = field.leg_distances_m(arr[:-1], arr[1:]) / field.drone.speed_mps
@@ -191,16 +209,42 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         distance = flight_time * field.drone.speed_mps
         if all_targets:
             points, leg_end = motion.tour_polyline(field, arr)
-            timing = motion.path_timing(points, field.drone)
+            stop_at = None
+            if n_returns:
+                # landing at the station is a stop: a run never continues through it
+                stop_at = np.zeros(len(points), dtype=bool)
+                stop_at[leg_end[is_return[1:]]] = True
+            timing = motion.path_timing(points, field.drone, stop_at)
             runs = timing.runs
             if field.drone.motion != "paper":
                 flight_time = timing.flight_time_s
                 legs = np.diff(np.concatenate([[0.0], timing.vertex_times_s[leg_end]]))
+            cut = np.concatenate([[0.0], timing.vertex_times_s[leg_end]])
+            bounds = np.concatenate([[0], np.flatnonzero(is_return), [arr.size - 1]])
+            bounds = np.unique(bounds)
+            if field.drone.motion == "paper":
+                cut = np.concatenate([[0.0], np.cumsum(legs)])
+            sortie_times = tuple(np.diff(cut[bounds]).tolist())
         elif field.drone.motion != "paper":
             legs = _unflyable_increments(field, arr, legs)
     else:
         legs = np.zeros(0)
         flight_time = distance = 0.0
+        if cells and cells[0] == field.start:
+            sortie_times = (0.0,)
+    sortie_plan = mission.parse_sorties(field, cells)
+    if all_targets and len(cells) >= 2:
+        times_for_limits: Sequence[float] = sortie_times
+        if len(sortie_times) != len(sortie_plan.sorties):  # a trailing empty stretch
+            times_for_limits = (*sortie_times, *(0.0,) * len(sortie_plan.sorties))
+            times_for_limits = times_for_limits[: len(sortie_plan.sorties)]
+        problems += mission.sortie_problems(field, sortie_plan, times_for_limits, n_returns)
+    elif n_returns and not field.drone.limited:
+        problems += mission.sortie_problems(field, sortie_plan, (), n_returns)
+    n_sorties = len(sortie_plan.sorties)
+    mission_time = flight_time
+    if field.drone.limited:
+        mission_time = flight_time + field.drone.turnaround_s * max(0, n_sorties - 1)
     return TourScore(
         valid=not problems,
         flight_time_s=flight_time,
@@ -212,6 +256,10 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         tour=cells,
         runs=runs,
         motion=field.drone.motion,
+        sorties=n_sorties,
+        mission_time_s=mission_time,
+        sortie_times_s=sortie_times if all_targets else (),
+        sortie_doses_l=sortie_plan.dose_l,
     )
 
 
