@@ -48,6 +48,7 @@ class PyVRPPlanner:
     time_limit_s: float = 10.0
     reserve_s: float = 0.05
     name: str = "pyvrp"
+    handles_limits = True
 
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
@@ -74,24 +75,34 @@ class PyVRPPlanner:
         locations = [pyvrp.Location(float(k), 0.0) for k in range(size)]
         dose = field.target_dose_l
         clients = [
-            pyvrp.Client(location=k, delivery=[int(round(dose[order_pos[k]] * _UL))])
+            pyvrp.Client(location=k, delivery=[round(dose[order_pos[k]] * _UL)])
             for k in range(1, n)
         ]
         if limited:
             depots = [pyvrp.Depot(location=0)]
-            tank = int(math.floor(drone.tank_l * _UL)) if drone.tank_l is not None else 2**40
-            start_dose = int(math.ceil(dose[pos_start] * _UL))
-            shift = int(math.floor(drone.battery_s * _MS)) if drone.battery_s is not None else 2**62
-            fixed = int(round(drone.turnaround_s * _MS))
-            common = {"fixed_cost": fixed, "shift_duration": shift}
+            tank = math.floor(drone.tank_l * _UL) if drone.tank_l is not None else 2**40
+            start_dose = math.ceil(dose[pos_start] * _UL)
+            shift = math.floor(drone.battery_s * _MS) if drone.battery_s is not None else 2**62
+            fixed = round(drone.turnaround_s * _MS)
             vehicle_types = [
-                pyvrp.VehicleType(1, capacity=[max(0, tank - start_dose)], **common),
-                pyvrp.VehicleType(max(1, n - 1), capacity=[tank], **common),
+                pyvrp.VehicleType(
+                    1, capacity=[max(0, tank - start_dose)], fixed_cost=fixed, shift_duration=shift
+                ),
+                pyvrp.VehicleType(
+                    max(1, n - 1), capacity=[tank], fixed_cost=fixed, shift_duration=shift
+                ),
             ]
         else:
             depots = [pyvrp.Depot(location=0), pyvrp.Depot(location=n)]
             vehicle_types = [pyvrp.VehicleType(1, capacity=[2**40], start_depot=0, end_depot=1)]
-        data = pyvrp.ProblemData(locations, clients, depots, vehicle_types, [cost], [cost])
+        data = pyvrp.ProblemData(
+            locations,
+            clients,
+            depots,
+            vehicle_types,
+            [cost],
+            [cost],  # type: ignore[list-item]
+        )
         budget = max(0.01, limit - watch.wall_s - self.reserve_s)
         with watch.solver():
             result = pyvrp.solve(data, stop=MaxRuntime(budget), seed=seed or 0, display=False)

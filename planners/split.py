@@ -202,14 +202,14 @@ def split(field: Field, order: Sequence[int]) -> tuple[int, ...]:
             "split: no split of this order fits the tank and the battery (its first target "
             "cannot share the first sortie with the start's own dose)"
         )
-    cuts = []
-    j = m
-    while j > 0:
-        i = int(came_from[j])
-        cuts.append((i, j))
-        j = i - 1
+    cuts: list[tuple[int, int]] = []
+    end = m
+    while end > 0:
+        begin = int(came_from[end])
+        cuts.append((begin, end))
+        end = begin - 1
     tour = [field.start]
-    for i, j in reversed(cuts):
-        tour.extend(int(c) for c in arr[i : j + 1])
+    for begin, end in reversed(cuts):
+        tour.extend(int(c) for c in arr[begin : end + 1])
         tour.append(field.start)
     return tuple(tour)
