@@ -100,7 +100,7 @@ class PyVRPPlanner:
             clients,
             depots,
             vehicle_types,
-            [cost],
+            [cost],  # type: ignore[list-item]
             [cost],  # type: ignore[list-item]
         )
         budget = max(0.01, limit - watch.wall_s - self.reserve_s)
