@@ -247,11 +247,14 @@ def path_timing(
     return PathTiming(float(times[-1]), n_runs, run_len, times)
 
 
-def tour_polyline(field: Field, cells: Sequence[int] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tour_polyline(
+    field: Field, cells: Sequence[int] | np.ndarray, leg_distances_m: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The flown polyline of a tour of target cells, and the vertex where each leg ends.
 
     Straight legs come from the cell centres; a leg longer than the straight line is looked up
-    with ``field.leg_waypoints_m`` and its bend points are inserted.
+    with ``field.leg_waypoints_m`` and its bend points are inserted. ``leg_distances_m``
+    (``field.leg_distances_m`` of the legs) saves computing them again.
 
     Returns:
         ``(points, leg_end)``: ``(P, 2)`` vertices in metres and ``(len(cells) - 1,)`` vertex
@@ -263,7 +266,9 @@ def tour_polyline(field: Field, cells: Sequence[int] | np.ndarray) -> tuple[np.n
     centres = np.stack([(c + 0.5) * w, (r + 0.5) * w], axis=1)
     if arr.size < 2:
         return centres, np.zeros(0, dtype=np.int64)
-    dist = field.leg_distances_m(arr[:-1], arr[1:])
+    dist = (
+        leg_distances_m if leg_distances_m is not None else field.leg_distances_m(arr[:-1], arr[1:])
+    )
     d = np.diff(centres, axis=0)
     euclid = np.hypot(d[:, 0], d[:, 1])
     detour = np.flatnonzero(dist > euclid * (1.0 + _DETOUR_RTOL) + 1e-12)

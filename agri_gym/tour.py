@@ -183,14 +183,15 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
     runs = 0
     if len(cells) >= 2:
         if all_targets:
-            legs = field.leg_distances_m(arr[:-1], arr[1:]) / field.drone.speed_mps
+            dist = field.leg_distances_m(arr[:-1], arr[1:])
+            legs = dist / field.drone.speed_mps
         else:
             legs = np.array([leg_time_s(field, a, b) for a, b in itertools.pairwise(cells)])
         # paper: the legs as they always were (every published number depends on them)
         flight_time = float(legs.sum())
         distance = flight_time * field.drone.speed_mps
         if all_targets:
-            points, leg_end = motion.tour_polyline(field, arr)
+            points, leg_end = motion.tour_polyline(field, arr, dist)
             timing = motion.path_timing(points, field.drone)
             runs = timing.runs
             if field.drone.motion != "paper":

@@ -114,6 +114,7 @@ def stop_and_turn_dp(fld: Field, deadline: float | None = None) -> tuple[list[in
     full = 1 << n
     dp = np.full((full, n, n_pts), np.inf)
     dp[1 << start, start, start] = 0.0
+    flat = dp.reshape(-1)  # a view: scatter-min into it by flat index
     masks = np.arange(full)
     popcount = np.zeros(full, dtype=np.int64)
     for b in range(n):
@@ -128,8 +129,8 @@ def stop_and_turn_dp(fld: Field, deadline: float | None = None) -> tuple[list[in
             if sel.size == 0:
                 continue
             cand = dp[sel] + add[None, :, :, nxt]  # (S, n, P)
-            target = (sel | (1 << nxt))[:, None, None]
-            np.minimum.at(dp, (target, nxt, new_anchor[None, :, :, nxt]), cand)
+            target = ((sel | (1 << nxt)) * n + nxt)[:, None, None] * n_pts
+            np.minimum.at(flat, (target + new_anchor[None, :, :, nxt]).ravel(), cand.ravel())
     final = dp[full - 1] + close
     last, anchor = np.unravel_index(int(np.argmin(final)), final.shape)
     best = float(final[last, anchor])
