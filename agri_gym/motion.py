@@ -61,6 +61,12 @@ HEADING_TOL_RAD = 1e-9
 # is looked up as a detour polyline. False alarms only cost time (a collinear polyline merges
 # back into one run), so the threshold sits just above the rounding of the two distances.
 _DETOUR_RTOL = 1e-13
+# Bend points of detour legs already looked up, per field: a detour's path costs far more than
+# its distance, and the env, the GA and the bench score the same legs again and again.
+_WAYPOINTS: weakref.WeakKeyDictionary[Field, dict[tuple[int, int], list[tuple[float, float]]]] = (
+    weakref.WeakKeyDictionary()
+)
+_WAYPOINT_CACHE_MAX = 500_000
 
 
 # ------------------------------------------------------------------------- one run, rest to rest
@@ -277,8 +283,14 @@ def tour_polyline(
         return centres, np.arange(1, arr.size)
     where: list[int] = []
     bends: list[tuple[float, float]] = []
+    cache = _WAYPOINTS.setdefault(field, {})
+    if len(cache) > _WAYPOINT_CACHE_MAX:
+        cache.clear()
     for k in detour.tolist():
-        inner = field.leg_waypoints_m(int(arr[k]), int(arr[k + 1]))[1:-1]
+        key = (int(arr[k]), int(arr[k + 1]))
+        inner = cache.get(key)
+        if inner is None:
+            inner = cache[key] = field.leg_waypoints_m(*key)[1:-1]
         counts[k] = len(inner)
         where.extend([k + 1] * len(inner))
         bends.extend(inner)

@@ -10,11 +10,14 @@ comparable apples to apples. The flight time follows the field's motion model
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
+from functools import cached_property
 
 import numpy as np
 
@@ -111,8 +114,6 @@ class TourScore:
             on are ``inf``.
         problems: human-readable reasons the tour is not valid (empty when valid).
         tour: the tour that was scored, as a tuple of ints.
-        runs: number of straight runs of the flown path (geometry: the same under both
-            models); 0 for a tour that cannot be flown or has no leg.
         motion: the motion model it was scored under.
     """
 
@@ -124,8 +125,18 @@ class TourScore:
     leg_times_s: tuple[float, ...]
     problems: tuple[str, ...]
     tour: tuple[int, ...]
-    runs: int = 0
     motion: str = "paper"
+    _runs: int | Callable[[], int] = dataclass_field(default=0, compare=False, repr=False)
+
+    @cached_property
+    def runs(self) -> int:
+        """Number of straight runs of the flown path (geometry: the same under both models).
+
+        0 for a tour that cannot be flown or has no leg. Under ``"paper"`` it is counted on
+        first use: it needs the bend points of the obstacle detours, which the paper's flight
+        time does not.
+        """
+        return self._runs if isinstance(self._runs, int) else self._runs()
 
 
 def _cells(cells: Sequence[int], limit: int = 10) -> str:
@@ -180,7 +191,7 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         if missing:
             problems.append(f"targets never visited: {_cells(missing)}")
 
-    runs = 0
+    runs: int | Callable[[], int] = 0
     if len(cells) >= 2:
         if all_targets:
             dist = field.leg_distances_m(arr[:-1], arr[1:])
@@ -190,13 +201,14 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         # paper: the legs as they always were (every published number depends on them)
         flight_time = float(legs.sum())
         distance = flight_time * field.drone.speed_mps
-        if all_targets:
+        if all_targets and field.drone.motion == "paper":
+            runs = functools.partial(_count_runs, field, arr, dist)
+        elif all_targets:
             points, leg_end = motion.tour_polyline(field, arr, dist)
             timing = motion.path_timing(points, field.drone)
             runs = timing.runs
-            if field.drone.motion != "paper":
-                flight_time = timing.flight_time_s
-                legs = np.diff(np.concatenate([[0.0], timing.vertex_times_s[leg_end]]))
+            flight_time = timing.flight_time_s
+            legs = np.diff(np.concatenate([[0.0], timing.vertex_times_s[leg_end]]))
         elif field.drone.motion != "paper":
             legs = _unflyable_increments(field, arr, legs)
     else:
@@ -211,9 +223,13 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         leg_times_s=tuple(legs.tolist()),
         problems=tuple(problems),
         tour=cells,
-        runs=runs,
         motion=field.drone.motion,
+        _runs=runs,
     )
+
+
+def _count_runs(field: Field, arr: np.ndarray, dist: np.ndarray) -> int:
+    return motion.path_timing(motion.tour_polyline(field, arr, dist)[0], field.drone).runs
 
 
 def _unflyable_increments(field: Field, arr: np.ndarray, legs: np.ndarray) -> np.ndarray:
