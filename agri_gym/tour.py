@@ -21,7 +21,7 @@ from functools import cached_property
 
 import numpy as np
 
-from agri_gym import motion
+from agri_gym import mission, motion
 from agri_gym.field import CellKind, Field
 
 __all__ = [
@@ -115,6 +115,12 @@ class TourScore:
         problems: human-readable reasons the tour is not valid (empty when valid).
         tour: the tour that was scored, as a tuple of ints.
         motion: the motion model it was scored under.
+        sorties: number of sorties as parsed (:mod:`agri_gym.mission`): 1 for an open path.
+        mission_time_s: ``flight_time_s + turnaround_s * (sorties - 1)`` when the tank or the
+            battery is limited; ``flight_time_s`` otherwise. Benchmarks rank by it.
+        sortie_times_s: flight time of each sortie (the UAV lands at the station between them,
+            so they add up to ``flight_time_s``); empty when the tour cannot be flown.
+        sortie_doses_l: litres each sortie sprays (the first one includes the start's dose).
     """
 
     valid: bool
@@ -126,15 +132,19 @@ class TourScore:
     problems: tuple[str, ...]
     tour: tuple[int, ...]
     motion: str = "paper"
+    sorties: int = 1
+    mission_time_s: float = 0.0
+    sortie_times_s: tuple[float, ...] = ()
+    sortie_doses_l: tuple[float, ...] = ()
     _runs: int | Callable[[], int] = dataclass_field(default=0, compare=False, repr=False)
 
     @cached_property
     def runs(self) -> int:
         """Number of straight runs of the flown path (geometry: the same under both models).
 
-        0 for a tour that cannot be flown or has no leg. Under ``"paper"`` it is counted on
-        first use: it needs the bend points of the obstacle detours, which the paper's flight
-        time does not.
+        0 for a tour that cannot be flown or has no leg; a landing at the station ends a run.
+        Under ``"paper"`` it is counted on first use: it needs the bend points of the obstacle
+        detours, which the paper's flight time does not (they cost more than the distances).
         """
         return self._runs if isinstance(self._runs, int) else self._runs()
 
@@ -182,8 +192,15 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         if free:
             problems.append(f"free cells (not spray targets): {_cells(free)}")
 
-    counts = np.bincount(pos[target_cells], minlength=field.n_targets)
-    if target_cells.size != field.n_targets or counts.max(initial=0) > 1 or counts.min() == 0:
+    # later visits of the start are returns to the station (mission.py), not repeated targets
+    is_return = np.zeros(arr.size, dtype=bool)
+    if arr.size and arr[0] == field.start:
+        is_return[1:] = arr[1:] == field.start
+    n_returns = int(is_return.sum())
+    counted = arr[~is_return & in_range_mask]
+    counted = counted[kinds[~is_return[in_range_mask]] == CellKind.TARGET]
+    counts = np.bincount(pos[counted], minlength=field.n_targets)
+    if counted.size != field.n_targets or counts.max(initial=0) > 1 or counts.min() == 0:
         repeated = field.targets[counts > 1].tolist()
         missing = field.targets[counts == 0].tolist()
         if repeated:
@@ -192,6 +209,7 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
             problems.append(f"targets never visited: {_cells(missing)}")
 
     runs: int | Callable[[], int] = 0
+    sortie_times: tuple[float, ...] = ()
     if len(cells) >= 2:
         if all_targets:
             dist = field.leg_distances_m(arr[:-1], arr[1:])
@@ -201,19 +219,39 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         # paper: the legs as they always were (every published number depends on them)
         flight_time = float(legs.sum())
         distance = flight_time * field.drone.speed_mps
-        if all_targets and field.drone.motion == "paper":
-            runs = functools.partial(_count_runs, field, arr, dist)
-        elif all_targets:
-            points, leg_end = motion.tour_polyline(field, arr, dist)
-            timing = motion.path_timing(points, field.drone)
-            runs = timing.runs
-            flight_time = timing.flight_time_s
-            legs = np.diff(np.concatenate([[0.0], timing.vertex_times_s[leg_end]]))
+        if all_targets:
+            bounds = np.concatenate([[0], np.flatnonzero(is_return), [arr.size - 1]])
+            bounds = np.unique(bounds)
+            if field.drone.motion == "paper":
+                runs = functools.partial(_count_runs, field, arr, dist, is_return)
+                cut = np.concatenate([[0.0], np.cumsum(legs)])
+            else:
+                timing, leg_end = _timing(field, arr, dist, is_return)
+                runs = timing.runs
+                flight_time = timing.flight_time_s
+                cut = np.concatenate([[0.0], timing.vertex_times_s[leg_end]])
+                legs = np.diff(cut)
+            sortie_times = tuple(np.diff(cut[bounds]).tolist())
         elif field.drone.motion != "paper":
             legs = _unflyable_increments(field, arr, legs)
     else:
         legs = np.zeros(0)
         flight_time = distance = 0.0
+        if cells and cells[0] == field.start:
+            sortie_times = (0.0,)
+    sortie_plan = mission.parse_sorties(field, cells)
+    if all_targets and len(cells) >= 2:
+        times_for_limits: Sequence[float] = sortie_times
+        if len(sortie_times) != len(sortie_plan.sorties):  # a trailing empty stretch
+            times_for_limits = (*sortie_times, *(0.0,) * len(sortie_plan.sorties))
+            times_for_limits = times_for_limits[: len(sortie_plan.sorties)]
+        problems += mission.sortie_problems(field, sortie_plan, times_for_limits, n_returns)
+    elif n_returns and not field.drone.limited:
+        problems += mission.sortie_problems(field, sortie_plan, (), n_returns)
+    n_sorties = len(sortie_plan.sorties)
+    mission_time = flight_time
+    if field.drone.limited:
+        mission_time = flight_time + field.drone.turnaround_s * max(0, n_sorties - 1)
     return TourScore(
         valid=not problems,
         flight_time_s=flight_time,
@@ -224,12 +262,29 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         problems=tuple(problems),
         tour=cells,
         motion=field.drone.motion,
+        sorties=n_sorties,
+        mission_time_s=mission_time,
+        sortie_times_s=sortie_times if all_targets else (),
+        sortie_doses_l=sortie_plan.dose_l,
         _runs=runs,
     )
 
 
-def _count_runs(field: Field, arr: np.ndarray, dist: np.ndarray) -> int:
-    return motion.path_timing(motion.tour_polyline(field, arr, dist)[0], field.drone).runs
+def _timing(
+    field: Field, arr: np.ndarray, dist: np.ndarray, is_return: np.ndarray
+) -> tuple[motion.PathTiming, np.ndarray]:
+    """The motion model's timing of a tour of targets, and the vertex where each leg ends."""
+    points, leg_end = motion.tour_polyline(field, arr, dist)
+    stop_at = None
+    if is_return.any():
+        # landing at the station is a stop: a run never continues through it
+        stop_at = np.zeros(len(points), dtype=bool)
+        stop_at[leg_end[is_return[1:]]] = True
+    return motion.path_timing(points, field.drone, stop_at), leg_end
+
+
+def _count_runs(field: Field, arr: np.ndarray, dist: np.ndarray, is_return: np.ndarray) -> int:
+    return _timing(field, arr, dist, is_return)[0].runs
 
 
 def _unflyable_increments(field: Field, arr: np.ndarray, legs: np.ndarray) -> np.ndarray:
@@ -298,3 +353,13 @@ def _runs_bound_s(field: Field) -> float:
     overhead = motion.run_overhead_s(np.array([k_max * spacing, r * spacing]), field.drone)
     least = np.minimum(overhead, motion.stop_overhead_s(field.drone))
     return float(q * least[0] + least[1])
+
+
+def out_and_back_times_s(field: Field, cells: np.ndarray) -> np.ndarray:
+    """Flight time of the sortie station -> cell -> station for each target cell.
+
+    The UAV turns back at the cell (a stop), so it is twice the one-way time.
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    one_way = np.array([motion.tour_time_s(field, [field.start, int(c)]) for c in cells.tolist()])
+    return 2.0 * one_way
