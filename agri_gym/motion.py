@@ -373,8 +373,7 @@ class PathCostTerms:
     stop_s: float
     exact: bool
 
-    def _leg(self, a: int, b: int) -> _Leg:
-        cache = _LEGS.setdefault(self.field, {})
+    def _leg(self, a: int, b: int, cache: dict[tuple[int, int], _Leg]) -> _Leg:
         leg = cache.get((a, b))
         if leg is None:
             fld = self.field
@@ -417,9 +416,11 @@ class PathCostTerms:
             "last_len": euclid.copy(),
             "inner_s": np.zeros(a.shape),
         }
+        # hashing a big Field is not free: look its cache up once per call
+        cache = _LEGS.setdefault(fld, {}) if fld.has_obstacles else {}
         for k in np.argwhere(ok & (dist > euclid * (1.0 + _DETOUR_RTOL) + 1e-12)):
             key = tuple(k)
-            leg = self._leg(int(a[key]), int(b[key]))
+            leg = self._leg(int(a[key]), int(b[key]), cache)
             out["straight"][key] = leg.straight
             out["first_dir"][key] = leg.first_dir
             out["last_dir"][key] = leg.last_dir

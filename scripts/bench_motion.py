@@ -18,16 +18,21 @@ import argparse
 import json
 import platform
 import statistics
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from agri_gym import DroneSpec, Field, motion, score_tour
-from agri_gym.generators import random_irregular_field
-from agri_gym.motion import path_cost_terms
-from planners.exact_motion import stop_and_turn_dp
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # this checkout's code, not an installed copy
+    sys.path.insert(0, str(ROOT))
+
+from agri_gym import DroneSpec, Field, motion, score_tour  # noqa: E402
+from agri_gym.generators import random_irregular_field  # noqa: E402
+from agri_gym.motion import path_cost_terms  # noqa: E402
+from planners.exact_motion import stop_and_turn_dp  # noqa: E402
 
 MODELS = {
     "paper": DroneSpec(),
@@ -90,6 +95,7 @@ def main() -> None:
             t0 = time.perf_counter()
             score_tour(f, tour)
             cold = time.perf_counter() - t0
+            score.runs  # noqa: B018 (paper: counted on first use, outside the timings)
             scorer = median_s(lambda f=f, t=tour: score_tour(f, t), args.repeats)
             terms = path_cost_terms(f)
             order = f.target_position[tour]
