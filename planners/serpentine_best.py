@@ -27,50 +27,60 @@ from typing import Any
 import numpy as np
 
 from agri_gym.field import Field
-from agri_gym.tour import score_tour, travel_time_matrix
+from agri_gym.tour import score_tour
 
 __all__ = ["serpentine_best", "serpentine_best_tour", "serpentine_candidates"]
 
 
 def _sweep(field: Field, columns: bool, low_lines_first: bool, low_side_first: bool) -> list[int]:
-    """One boustrophedon: cells of target positions in order, start first."""
+    """One boustrophedon: target cells in order, start first."""
     n_lines, n_along = (field.cols, field.rows) if columns else (field.rows, field.cols)
 
     def cell(line: int, k: int) -> int:
         return k * field.cols + line if columns else line * field.cols + k
 
     pos = field.target_position
-    times = travel_time_matrix(field)
     r0, c0 = divmod(field.start, field.cols)
     if columns:
         r0, c0 = c0, r0
     if low_lines_first:
-        line_order = [*range(r0, -1, -1), *range(r0 + 1, n_lines)]
+        line_order = [*range(r0 - 1, -1, -1), *range(r0 + 1, n_lines)]
     else:
-        line_order = [*range(r0, n_lines), *range(r0 - 1, -1, -1)]
-    order = [field.start]
-    current = field.start
+        line_order = [*range(r0 + 1, n_lines), *range(r0 - 1, -1, -1)]
 
-    def nearer_first(seq: list[int]) -> list[int]:
-        if seq and times[pos[current], pos[seq[-1]]] < times[pos[current], pos[seq[0]]]:
-            return seq[::-1]
-        return seq
+    def targets_of(line: int) -> list[int]:
+        return [cell(line, k) for k in range(n_along) if pos[cell(line, k)] >= 0]
 
-    for line in line_order:
-        ks = [k for k in range(n_along) if pos[cell(line, k)] >= 0 and cell(line, k) != field.start]
-        if line == r0:
-            low = [cell(line, k) for k in ks if k < c0][::-1]  # away from the start
-            high = [cell(line, k) for k in ks if k > c0]
-            first, rest = (low, high) if low_side_first else (high, low)
-            seq = list(first)
-            if seq:
-                current = seq[-1]
-            seq += nearer_first(rest)
-        else:
-            seq = nearer_first([cell(line, k) for k in ks])
+    def legs(a: list[int], b: list[int]) -> np.ndarray:
+        return field.leg_distances_m(np.array(a, dtype=np.int64), np.array(b, dtype=np.int64))
+
+    # the start's own line: out to one end, then the rest from the end nearer to the UAV
+    own = [c for c in targets_of(r0) if c != field.start]
+    low = [c for c in own if (c // field.cols if columns else c % field.cols) < c0][::-1]
+    high = [c for c in own if (c // field.cols if columns else c % field.cols) > c0]
+    first, rest = (low, high) if low_side_first else (high, low)
+    current = first[-1] if first else field.start
+    if rest and legs([current] * 2, [rest[0], rest[-1]])[1] < legs([current], [rest[0]])[0]:
+        rest = rest[::-1]
+    order = [field.start, *first, *rest]
+    current = order[-1]
+    # the other lines: each from the end nearer to where the last one ended. Where the UAV is
+    # when a line starts is one of two cells (the ends of the line before), so every choice
+    # needs one batch of distances, not a call per line.
+    lines = [seq for seq in (targets_of(line) for line in line_order) if seq]
+    a: list[int] = []
+    b: list[int] = []
+    for k, seq in enumerate(lines):
+        froms = [current] if k == 0 else [lines[k - 1][0], lines[k - 1][-1]]
+        for f in froms:
+            a += [f, f]
+            b += [seq[0], seq[-1]]
+    dist = dict(zip(zip(a, b, strict=True), legs(a, b).tolist(), strict=True)) if a else {}
+    for seq in lines:
+        if dist[current, seq[-1]] < dist[current, seq[0]]:
+            seq = seq[::-1]
         order += seq
-        if seq:
-            current = seq[-1]
+        current = seq[-1]
     return order
 
 
