@@ -61,6 +61,12 @@ HEADING_TOL_RAD = 1e-9
 # is looked up as a detour polyline. False alarms only cost time (a collinear polyline merges
 # back into one run), so the threshold sits just above the rounding of the two distances.
 _DETOUR_RTOL = 1e-13
+# Bend points of detour legs already looked up, per field: a detour's path costs far more than
+# its distance, and the env, the GA and the bench score the same legs again and again.
+_WAYPOINTS: weakref.WeakKeyDictionary[Field, dict[tuple[int, int], list[tuple[float, float]]]] = (
+    weakref.WeakKeyDictionary()
+)
+_WAYPOINT_CACHE_MAX = 500_000
 
 
 # ------------------------------------------------------------------------- one run, rest to rest
@@ -247,11 +253,14 @@ def path_timing(
     return PathTiming(float(times[-1]), n_runs, run_len, times)
 
 
-def tour_polyline(field: Field, cells: Sequence[int] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tour_polyline(
+    field: Field, cells: Sequence[int] | np.ndarray, leg_distances_m: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The flown polyline of a tour of target cells, and the vertex where each leg ends.
 
     Straight legs come from the cell centres; a leg longer than the straight line is looked up
-    with ``field.leg_waypoints_m`` and its bend points are inserted.
+    with ``field.leg_waypoints_m`` and its bend points are inserted. ``leg_distances_m``
+    (``field.leg_distances_m`` of the legs) saves computing them again.
 
     Returns:
         ``(points, leg_end)``: ``(P, 2)`` vertices in metres and ``(len(cells) - 1,)`` vertex
@@ -263,7 +272,9 @@ def tour_polyline(field: Field, cells: Sequence[int] | np.ndarray) -> tuple[np.n
     centres = np.stack([(c + 0.5) * w, (r + 0.5) * w], axis=1)
     if arr.size < 2:
         return centres, np.zeros(0, dtype=np.int64)
-    dist = field.leg_distances_m(arr[:-1], arr[1:])
+    dist = (
+        leg_distances_m if leg_distances_m is not None else field.leg_distances_m(arr[:-1], arr[1:])
+    )
     d = np.diff(centres, axis=0)
     euclid = np.hypot(d[:, 0], d[:, 1])
     detour = np.flatnonzero(dist > euclid * (1.0 + _DETOUR_RTOL) + 1e-12)
@@ -272,8 +283,14 @@ def tour_polyline(field: Field, cells: Sequence[int] | np.ndarray) -> tuple[np.n
         return centres, np.arange(1, arr.size)
     where: list[int] = []
     bends: list[tuple[float, float]] = []
+    cache = _WAYPOINTS.setdefault(field, {})
+    if len(cache) > _WAYPOINT_CACHE_MAX:
+        cache.clear()
     for k in detour.tolist():
-        inner = field.leg_waypoints_m(int(arr[k]), int(arr[k + 1]))[1:-1]
+        key = (int(arr[k]), int(arr[k + 1]))
+        inner = cache.get(key)
+        if inner is None:
+            inner = cache[key] = field.leg_waypoints_m(*key)[1:-1]
         counts[k] = len(inner)
         where.extend([k + 1] * len(inner))
         bends.extend(inner)
@@ -356,8 +373,7 @@ class PathCostTerms:
     stop_s: float
     exact: bool
 
-    def _leg(self, a: int, b: int) -> _Leg:
-        cache = _LEGS.setdefault(self.field, {})
+    def _leg(self, a: int, b: int, cache: dict[tuple[int, int], _Leg]) -> _Leg:
         leg = cache.get((a, b))
         if leg is None:
             fld = self.field
@@ -400,9 +416,11 @@ class PathCostTerms:
             "last_len": euclid.copy(),
             "inner_s": np.zeros(a.shape),
         }
+        # hashing a big Field is not free: look its cache up once per call
+        cache = _LEGS.setdefault(fld, {}) if fld.has_obstacles else {}
         for k in np.argwhere(ok & (dist > euclid * (1.0 + _DETOUR_RTOL) + 1e-12)):
             key = tuple(k)
-            leg = self._leg(int(a[key]), int(b[key]))
+            leg = self._leg(int(a[key]), int(b[key]), cache)
             out["straight"][key] = leg.straight
             out["first_dir"][key] = leg.first_dir
             out["last_dir"][key] = leg.last_dir

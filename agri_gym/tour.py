@@ -10,11 +10,14 @@ comparable apples to apples. The flight time follows the field's motion model
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
+from functools import cached_property
 
 import numpy as np
 
@@ -111,8 +114,6 @@ class TourScore:
             on are ``inf``.
         problems: human-readable reasons the tour is not valid (empty when valid).
         tour: the tour that was scored, as a tuple of ints.
-        runs: number of straight runs of the flown path (geometry: the same under both
-            models); 0 for a tour that cannot be flown or has no leg.
         motion: the motion model it was scored under.
         sorties: number of sorties as parsed (:mod:`agri_gym.mission`): 1 for an open path.
         mission_time_s: ``flight_time_s + turnaround_s * (sorties - 1)`` when the tank or the
@@ -130,12 +131,22 @@ class TourScore:
     leg_times_s: tuple[float, ...]
     problems: tuple[str, ...]
     tour: tuple[int, ...]
-    runs: int = 0
     motion: str = "paper"
     sorties: int = 1
     mission_time_s: float = 0.0
     sortie_times_s: tuple[float, ...] = ()
     sortie_doses_l: tuple[float, ...] = ()
+    _runs: int | Callable[[], int] = dataclass_field(default=0, compare=False, repr=False)
+
+    @cached_property
+    def runs(self) -> int:
+        """Number of straight runs of the flown path (geometry: the same under both models).
+
+        0 for a tour that cannot be flown or has no leg; a landing at the station ends a run.
+        Under ``"paper"`` it is counted on first use: it needs the bend points of the obstacle
+        detours, which the paper's flight time does not (they cost more than the distances).
+        """
+        return self._runs if isinstance(self._runs, int) else self._runs()
 
 
 def _cells(cells: Sequence[int], limit: int = 10) -> str:
@@ -197,33 +208,29 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         if missing:
             problems.append(f"targets never visited: {_cells(missing)}")
 
-    runs = 0
+    runs: int | Callable[[], int] = 0
     sortie_times: tuple[float, ...] = ()
     if len(cells) >= 2:
         if all_targets:
-            legs = field.leg_distances_m(arr[:-1], arr[1:]) / field.drone.speed_mps
+            dist = field.leg_distances_m(arr[:-1], arr[1:])
+            legs = dist / field.drone.speed_mps
         else:
             legs = np.array([leg_time_s(field, a, b) for a, b in itertools.pairwise(cells)])
         # paper: the legs as they always were (every published number depends on them)
         flight_time = float(legs.sum())
         distance = flight_time * field.drone.speed_mps
         if all_targets:
-            points, leg_end = motion.tour_polyline(field, arr)
-            stop_at = None
-            if n_returns:
-                # landing at the station is a stop: a run never continues through it
-                stop_at = np.zeros(len(points), dtype=bool)
-                stop_at[leg_end[is_return[1:]]] = True
-            timing = motion.path_timing(points, field.drone, stop_at)
-            runs = timing.runs
-            if field.drone.motion != "paper":
-                flight_time = timing.flight_time_s
-                legs = np.diff(np.concatenate([[0.0], timing.vertex_times_s[leg_end]]))
-            cut = np.concatenate([[0.0], timing.vertex_times_s[leg_end]])
             bounds = np.concatenate([[0], np.flatnonzero(is_return), [arr.size - 1]])
             bounds = np.unique(bounds)
             if field.drone.motion == "paper":
+                runs = functools.partial(_count_runs, field, arr, dist, is_return)
                 cut = np.concatenate([[0.0], np.cumsum(legs)])
+            else:
+                timing, leg_end = _timing(field, arr, dist, is_return)
+                runs = timing.runs
+                flight_time = timing.flight_time_s
+                cut = np.concatenate([[0.0], timing.vertex_times_s[leg_end]])
+                legs = np.diff(cut)
             sortie_times = tuple(np.diff(cut[bounds]).tolist())
         elif field.drone.motion != "paper":
             legs = _unflyable_increments(field, arr, legs)
@@ -254,13 +261,30 @@ def score_tour(field: Field, tour: Sequence[int] | np.ndarray) -> TourScore:
         leg_times_s=tuple(legs.tolist()),
         problems=tuple(problems),
         tour=cells,
-        runs=runs,
         motion=field.drone.motion,
         sorties=n_sorties,
         mission_time_s=mission_time,
         sortie_times_s=sortie_times if all_targets else (),
         sortie_doses_l=sortie_plan.dose_l,
+        _runs=runs,
     )
+
+
+def _timing(
+    field: Field, arr: np.ndarray, dist: np.ndarray, is_return: np.ndarray
+) -> tuple[motion.PathTiming, np.ndarray]:
+    """The motion model's timing of a tour of targets, and the vertex where each leg ends."""
+    points, leg_end = motion.tour_polyline(field, arr, dist)
+    stop_at = None
+    if is_return.any():
+        # landing at the station is a stop: a run never continues through it
+        stop_at = np.zeros(len(points), dtype=bool)
+        stop_at[leg_end[is_return[1:]]] = True
+    return motion.path_timing(points, field.drone, stop_at), leg_end
+
+
+def _count_runs(field: Field, arr: np.ndarray, dist: np.ndarray, is_return: np.ndarray) -> int:
+    return _timing(field, arr, dist, is_return)[0].runs
 
 
 def _unflyable_increments(field: Field, arr: np.ndarray, legs: np.ndarray) -> np.ndarray:
