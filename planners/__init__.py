@@ -1,7 +1,8 @@
 """Planners: every solver behind one interface, ``planners.make(name, **params)``.
 
 Planner modules are imported only when asked for, so ``import planners`` stays fast and heavy
-optional dependencies (amplify, torch, stable-baselines3, pygad, ortools) load lazily.
+optional dependencies (amplify, torch, stable-baselines3, pygad, ortools, elkai, fast_tsp) load
+lazily.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ _REGISTRY: dict[str, str] = {
     "greedy": "planners.reference:GreedyPlanner",
     "exact": "planners.reference:ExactPlanner",
     "lkh": "planners.reference:LKHPlanner",
+    "fast-tsp": "planners.reference:FastTSPPlanner",
+    "ortools": "planners.reference:ORToolsPlanner",
 }
 
 

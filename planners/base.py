@@ -98,6 +98,15 @@ class Stopwatch:
         self._start = time.perf_counter()
         self.solver_s = 0.0
 
+    @property
+    def started(self) -> float:
+        """The ``time.perf_counter()`` reading when the stopwatch was made (for deadlines)."""
+        return self._start
+
+    def left_s(self, limit_s: float) -> float:
+        """Seconds left of a ``limit_s`` budget that started with the stopwatch."""
+        return limit_s - self.wall_s
+
     @contextmanager
     def solver(self) -> Iterator[None]:
         """Count the time spent inside the block as solver time."""

@@ -23,7 +23,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import planners
-from agri_gym import Field, score_tour, travel_time_matrix
+from agri_gym import Field, lower_bound_s, score_tour, travel_time_matrix
 from agri_gym.generators import random_irregular_field
 
 ALL = planners.available()
@@ -38,6 +38,8 @@ FAST: dict[str, dict[str, Any]] = {
     "greedy": {},
     "exact": {},
     "lkh": {},
+    "fast-tsp": {},
+    "ortools": {"time_limit_s": 0.3},
 }
 
 #: Constructor arguments each planner must refuse with a ValueError.
@@ -62,12 +64,14 @@ BAD: dict[str, list[dict[str, Any]]] = {
     "greedy": [],
     "exact": [{"dp_max_targets": 0}, {"dp_max_targets": 40}, {"time_limit_s": -1.0}, {"scale": 0}],
     "lkh": [{"method": "concorde"}, {"runs": 0}, {"scale": float("nan")}, {"time_limit_s": 0}],
+    "fast-tsp": [{"time_limit_s": -1}, {"threads": 0}, {"stop_when_converged": "yes"}],
+    "ortools": [{"time_limit_s": 0}, {"scale": 0.5}, {"solution_limit": 0}],
 }
 
 #: Planners that must find the optimum on the tiny obstacle field (8 targets, 7! orders).
 #: serpentine is optimal only on full rectangles from a corner (tested separately); greedy
 #: and rl promise no optimum.
-OPTIMAL_ON_TINY = {"ga", "qubo", "sa", "exact", "lkh"}
+OPTIMAL_ON_TINY = {"ga", "qubo", "sa", "exact", "lkh", "fast-tsp", "ortools"}
 
 #: The budget of the time-limit test (the 8x8 field takes GA/SA/CP-SAT far longer unlimited).
 TIME_LIMIT_S = 1.0
@@ -183,8 +187,11 @@ def test_unknown_planner_name() -> None:
         planners.make("dijkstra")
 
 
-def test_registry_covers_eight_planners() -> None:
-    assert set(ALL) == {"qubo", "sa", "ga", "rl", "serpentine", "greedy", "exact", "lkh"}
+def test_registry_covers_ten_planners() -> None:
+    assert set(ALL) == {
+        *("qubo", "sa", "ga", "rl", "serpentine", "greedy"),
+        *("exact", "lkh", "fast-tsp", "ortools"),
+    }
 
 
 # --------------------------------------------------------------------------------- references
@@ -246,17 +253,21 @@ def test_held_karp_matches_brute_force(seed: int, rows: int, cols: int) -> None:
 def test_cp_sat_matches_brute_force_and_proves_it(art: str) -> None:
     field = Field.from_ascii(art)
     result = planners.make("exact", dp_max_targets=2).plan(field, seed=0)
-    assert result.info["method"] == "cp-sat"
+    optimum = brute_force_optimum(field)
+    # A hint that meets the MST bound needs no CP-SAT; the other two need its proof.
+    bound_met = optimum <= lower_bound_s(field) + 1e-9
+    assert result.info["method"] == ("fast-tsp + mst-bound" if bound_met else "cp-sat")
     assert result.info["optimal"] is True
     flight = score_tour(field, result.tour).flight_time_s
     # Integer scaling: optimal for the rounded costs, so within the reported bound.
-    assert flight <= brute_force_optimum(field) + result.info["rounding_bound_s"] + 1e-9
+    assert flight <= optimum + result.info.get("rounding_bound_s", 0.0) + 1e-9
 
 
 def test_exact_proves_6x6() -> None:
     field = Field.rectangle(6, 6)
     result = planners.make("exact").plan(field, seed=0)
-    assert result.info["method"] == "cp-sat" and result.info["optimal"] is True
+    # 35 unit legs: the MST bound, so the fast-tsp tour is proven without CP-SAT.
+    assert result.info["method"] == "fast-tsp + mst-bound" and result.info["optimal"] is True
     assert score_tour(field, result.tour).flight_time_s == pytest.approx(35.0)
 
 

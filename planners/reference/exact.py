@@ -1,0 +1,301 @@
+"""``exact``: proven-optimal tours where the budget allows, the best tour found where not.
+
+* Up to ``dp_max_targets`` targets (16 by default: 2^15 subsets x 15 ends, ~30 ms): Held-Karp
+  dynamic programming, optimal by construction.
+* Beyond: a good tour first (fast-tsp, a share of the budget, stopping once it converges),
+  which is proven optimal on the spot when it meets the MST lower bound (every open path is a
+  spanning tree; true of every full rectangle from a corner). Otherwise OR-Tools CP-SAT with
+  that tour as its hint: ``AddCircuit`` over the targets plus a dummy node that closes the open
+  path (``d -> start`` costs 0, every other target ``-> d`` costs 0), integer leg costs
+  ``round(t * scale)``. All ``n (n - 1)`` arcs while that is at most ``max_arcs``; beyond,
+  each target's ``max_arcs // n`` nearest neighbours plus the hint's arcs (CP-SAT can then
+  prove a tour optimal only on that sparse graph, which is not reported as optimal).
+* The time limit is a budget for the whole call. When it is too small for the next stage
+  (Held-Karp's ``2^m m^2`` work, CP-SAT's model building, measured per arc), the tour found so
+  far is returned (greedy when nothing else ran) with ``optimal=False`` and
+  ``info["stopped"]`` saying why.
+
+``info["optimal"]`` is True only when optimality is proven: Held-Karp, CP-SAT's OPTIMAL on the
+full arc set (optimal for the rounded costs, so within ``info["rounding_bound_s"]`` of the
+true optimum), or a tour that meets the MST bound.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from agri_gym.field import Field
+from planners.base import PlanResult, Stopwatch
+from planners.reference._common import (
+    check_int,
+    check_scale,
+    default_limit,
+    greedy_order,
+    mst_bound_s,
+    params_of,
+    path_cost,
+    rounding_bound_s,
+    search_setup,
+    to_cells,
+)
+
+#: Held-Karp's seconds per unit of ``2^m m^2`` work (measured 3.8e-9 here; x2.5 for load).
+DP_S_PER_OP = 1e-8
+#: CP-SAT model building and hinting, seconds per arc (measured here, with margin for load).
+CP_SAT_BUILD_S_PER_ARC = 3e-5
+#: Reading the solution back, seconds per arc.
+CP_SAT_READ_S_PER_ARC = 2e-6
+#: Fraction of the budget the whole call aims at; the rest absorbs timer and OS jitter.
+TARGET_FRACTION = 0.95
+
+
+def held_karp(times: np.ndarray, start: int) -> list[int]:
+    """The optimal open path from ``start`` through every node (Held-Karp, O(2^m m^2))."""
+    n = times.shape[0]
+    others = np.array([k for k in range(n) if k != start], dtype=np.int64)
+    m = others.size
+    if m == 0:
+        return [start]
+    sub = times[np.ix_(others, others)]
+    full = 1 << m
+    dp = np.full((full, m), np.inf)
+    parent = np.full((full, m), -1, dtype=np.int8 if m < 127 else np.int16)
+    singles = 1 << np.arange(m)
+    dp[singles, np.arange(m)] = times[start, others]
+    masks = np.arange(full)
+    popcount = np.zeros(full, dtype=np.int64)
+    for b in range(m):
+        popcount += (masks >> b) & 1
+    for size in range(2, m + 1):
+        layer = masks[popcount == size]
+        for j in range(m):
+            sel = layer[(layer >> j) & 1 == 1]
+            prev = sel ^ (1 << j)
+            cand = dp[prev] + sub[:, j][None, :]
+            best = np.argmin(cand, axis=1)
+            dp[sel, j] = cand[np.arange(sel.size), best]
+            parent[sel, j] = best
+    mask = full - 1
+    j = int(np.argmin(dp[mask]))
+    rev = []
+    while j >= 0:
+        rev.append(j)
+        p = int(parent[mask, j])
+        mask ^= 1 << j
+        j = p
+    return [start, *(int(others[k]) for k in reversed(rev))]
+
+
+def held_karp_estimate_s(n: int) -> float:
+    """Seconds Held-Karp is expected to take on ``n`` targets (an upper estimate)."""
+    m = max(n - 1, 1)
+    return 0.002 + DP_S_PER_OP * (2.0**m) * m * m
+
+
+def meets_bound(cost_s: float, bound_s: float) -> bool:
+    """Whether a path's cost equals the MST bound up to float summation error."""
+    return cost_s <= bound_s * (1.0 + 1e-12) + 1e-9
+
+
+@dataclass(frozen=True)
+class ExactPlanner:
+    """Proven-optimal tours: Held-Karp, the MST bound, CP-SAT; the best found within the limit.
+
+    Attributes:
+        dp_max_targets: largest target count solved by Held-Karp (memory 2^(n-1) (n-1) floats).
+        time_limit_s: default budget when ``plan`` gets none.
+        scale: integer cost units per second for CP-SAT (10,000: 0.1 ms).
+        num_workers: CP-SAT search workers; 1 keeps a seeded run reproducible.
+        max_arcs: CP-SAT gets every arc up to this many, the nearest neighbours beyond.
+        hint_share: fraction of the budget the fast-tsp hint may use when CP-SAT follows.
+    """
+
+    dp_max_targets: int = 16
+    time_limit_s: float = 60.0
+    scale: float = 10_000.0
+    num_workers: int = 1
+    max_arcs: int = 40_000
+    hint_share: float = 0.25
+    name: str = field(default="exact", init=False)
+
+    def __post_init__(self) -> None:
+        dp_max = check_int(self.dp_max_targets, "dp_max_targets", 1)
+        if dp_max > 22:
+            raise ValueError(
+                f"dp_max_targets={dp_max} is too large for Held-Karp (2^{dp_max - 1} subsets "
+                "would not fit in memory); use at most 22"
+            )
+        object.__setattr__(self, "dp_max_targets", dp_max)
+        object.__setattr__(self, "time_limit_s", default_limit(self.time_limit_s))
+        object.__setattr__(self, "scale", check_scale(self.scale))
+        object.__setattr__(self, "num_workers", check_int(self.num_workers, "num_workers", 1))
+        object.__setattr__(self, "max_arcs", check_int(self.max_arcs, "max_arcs", 1))
+        share = self.hint_share
+        if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 < share < 1:
+            raise ValueError(f"hint_share must be a number in (0, 1), got {share!r}")
+
+    def plan(
+        self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
+    ) -> PlanResult:
+        """The optimal tour when it can be proven within the limit, else the best one found."""
+        field, seed, limit, watch, times, start = search_setup(
+            field, seed, time_limit_s, self.time_limit_s
+        )
+        n = times.shape[0]
+        deadline = watch.started + TARGET_FRACTION * limit
+        info: dict[str, Any] = {"params": params_of(self), "time_limit_s": limit}
+
+        def done(order: list[int], **extra: Any) -> PlanResult:
+            info.update(feasible=True, **extra)
+            return PlanResult(to_cells(field, order), watch.wall_s, watch.solver_s, self.name, info)
+
+        if n <= self.dp_max_targets:
+            if held_karp_estimate_s(n) <= deadline - time.perf_counter():
+                with watch.solver():
+                    order = held_karp(times, start)
+                return done(order, optimal=True, method="held-karp")
+            with watch.solver():
+                order = greedy_order(times, start)
+            return done(order, optimal=False, method="greedy", stopped="limit < held-karp")
+
+        arcs = n * (n - 1) if n * (n - 1) <= self.max_arcs else None
+        k = None
+        if arcs is None:
+            k = max(2, min(n - 1, self.max_arcs // n))
+            arcs = n * (k + 2)  # the hint's arcs come on top
+        build_s = CP_SAT_BUILD_S_PER_ARC * arcs
+        cp_sat_fits = build_s + 0.1 <= (1 - self.hint_share) * (deadline - time.perf_counter())
+        left = deadline - time.perf_counter()
+        # fast-tsp keeps searching long after small fields converge (100,000 perturbations:
+        # ~1 s at 25 targets), so its share is capped by the field's size when CP-SAT follows.
+        hint_budget = (
+            min(self.hint_share * left, 0.1 + 1e-3 * n) if cp_sat_fits else left - 0.02
+        )
+        with watch.solver():
+            hint, hint_info = _hint(times, start, hint_budget)
+        info["hint"] = hint_info
+        hint_cost = path_cost(times, hint)
+        bound = mst_bound_s(times)
+        info["mst_bound_s"] = bound
+        if meets_bound(hint_cost, bound):
+            return done(hint, optimal=True, method=f"{hint_info['method']} + mst-bound")
+        left = deadline - time.perf_counter()
+        if build_s + 0.1 > left:
+            return done(
+                hint, optimal=False, method=hint_info["method"], stopped="limit < cp-sat model"
+            )
+        found, status = _cp_sat(
+            times, start, hint, self.scale, deadline, seed, self.num_workers, k, watch
+        )
+        info.update(status)
+        if found is not None and path_cost(times, found) < hint_cost:
+            optimal = (status["cp_sat_optimal"] and k is None) or meets_bound(
+                path_cost(times, found), bound
+            )
+            return done(found, optimal=optimal, method="cp-sat")
+        # CP-SAT kept (or could not improve on) the hint: proven only if it proved the hint.
+        optimal = bool(status["cp_sat_optimal"] and k is None and found is not None)
+        return done(hint, optimal=optimal, method="cp-sat" if optimal else hint_info["method"])
+
+
+def _hint(times: np.ndarray, start: int, budget_s: float) -> tuple[list[int], dict[str, Any]]:
+    """A good first tour: fast-tsp within ``budget_s``, greedy when that is not installed."""
+    try:
+        from planners.reference.fasttsp import fast_tsp_open_path
+
+        order, detail = fast_tsp_open_path(
+            times, start, max(budget_s, 0.001), stop_when_converged=True, threads=1
+        )
+        return order, {"method": "fast-tsp", "budget_s": budget_s, **detail}
+    except ImportError as exc:
+        return greedy_order(times, start), {"method": "greedy", "fast_tsp_missing": str(exc)}
+
+
+def _arc_list(
+    times: np.ndarray, start: int, hint: list[int], k: int | None
+) -> list[tuple[int, int]]:
+    """The arcs CP-SAT may use between targets (never into the start)."""
+    n = times.shape[0]
+    if k is None:
+        return [(i, j) for i in range(n) for j in range(n) if i != j and j != start]
+    # Sparse: each target's k nearest (both directions, since the matrix is symmetric), plus
+    # the hint's own arcs so that the hint stays a solution.
+    arcs: set[tuple[int, int]] = set(itertools.pairwise(hint))
+    for i in range(n):
+        row = times[i]
+        near = np.argpartition(row, k)[: k + 1]
+        for j in near.tolist():
+            if j != i:
+                arcs.add((i, j))
+                arcs.add((j, i))
+    return sorted((i, j) for i, j in arcs if j != start)
+
+
+def _cp_sat(
+    times: np.ndarray,
+    start: int,
+    hint: list[int],
+    scale: float,
+    deadline: float,
+    seed: int | None,
+    workers: int,
+    k: int | None,
+    watch: Stopwatch,
+) -> tuple[list[int] | None, dict[str, Any]]:
+    from ortools.sat.python import cp_model
+
+    n = times.shape[0]
+    dummy = n
+    t0 = time.perf_counter()
+    pairs = _arc_list(times, start, hint, k)
+    model = cp_model.CpModel()
+    lits = [model.new_bool_var("") for _ in pairs]
+    ends = {j: model.new_bool_var("") for j in range(n) if j != start}
+    arcs: list[tuple[int, int, Any]] = [
+        (i, j, lit) for (i, j), lit in zip(pairs, lits, strict=True)
+    ]
+    arcs += [(j, dummy, lit) for j, lit in ends.items()]
+    arcs.append((dummy, start, model.new_constant(1)))
+    model.add_circuit(arcs)
+    ii = np.fromiter((p[0] for p in pairs), dtype=np.int64, count=len(pairs))
+    jj = np.fromiter((p[1] for p in pairs), dtype=np.int64, count=len(pairs))
+    costs = np.rint(times[ii, jj] * scale).astype(np.int64).tolist()
+    model.minimize(cp_model.LinearExpr.weighted_sum(lits, costs))
+    hinted = set(itertools.pairwise(hint))
+    for pair, lit in zip(pairs, lits, strict=True):
+        model.add_hint(lit, pair in hinted)
+    for j, lit in ends.items():
+        model.add_hint(lit, j == hint[-1])
+    build_s = time.perf_counter() - t0
+
+    solver = cp_model.CpSolver()
+    read_s = CP_SAT_READ_S_PER_ARC * len(pairs)
+    solver.parameters.max_time_in_seconds = max(0.01, deadline - time.perf_counter() - read_s)
+    solver.parameters.num_workers = workers
+    solver.parameters.random_seed = 0 if seed is None else seed % (2**31)
+    with watch.solver():
+        code = solver.solve(model)
+    feasible = code in (cp_model.OPTIMAL, cp_model.FEASIBLE)
+    status: dict[str, Any] = {
+        "status": solver.status_name(code),
+        "cp_sat_optimal": code == cp_model.OPTIMAL,
+        "arcs": len(pairs),
+        "arc_set": "all" if k is None else f"{k} nearest + hint",
+        "build_s": build_s,
+        "bound_s": float(solver.best_objective_bound) / scale if feasible else None,
+        "rounding_bound_s": rounding_bound_s(n, scale),
+    }
+    if not feasible:
+        return None, status
+    values = np.asarray(solver.response_proto.solution, dtype=np.int64)
+    chosen = values[np.fromiter((lit.index for lit in lits), dtype=np.int64, count=len(lits))]
+    succ = {pairs[a][0]: pairs[a][1] for a in np.flatnonzero(chosen).tolist()}
+    order = [start]
+    while len(order) < n:
+        order.append(succ[order[-1]])
+    return order, status

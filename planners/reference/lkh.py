@@ -1,0 +1,249 @@
+"""``lkh``: LKH-3 (via elkai) on the dummy-node closure, within a hard time limit.
+
+elkai exposes LKH through one call that takes the problem as TSPLIB text and holds the GIL to
+the end. LKH's TIME_LIMIT bounds only its trials, not reading the matrix or the subgradient
+ascent that ranks candidate edges (5 s of a 2,500-target run; minutes at 10,000). So:
+
+* LKH runs in a forked child (:mod:`planners.reference._child`) that sends the best tour after
+  every run; the parent kills it at its deadline and keeps the last tour it received. Each run
+  gets the time left as TIME_LIMIT, and no run is started that the average run so far would
+  not finish in time. Runs stop early at a tour that meets the MST bound (then optimal).
+* The effort is sized to the field: LKH's defaults up to 1,000 targets; above, a 100-period
+  ascent (``INITIAL_PERIOD = 100``, 5.2 s -> 1.4 s at 2,500 targets with the same tours);
+  above 5,000 no ascent (``SUBGRADIENT = NO``: nearest-neighbour candidates).
+* When the matrix alone (``(n + 1)^2`` numbers to print and parse, measured ~3e-7 s each)
+  cannot fit the budget, LKH is not started. When no tour came back in time, the result is
+  the nearest-neighbour tour with ``info["method"] = "greedy"`` and ``fallback_reason``:
+  labelled, never passed off as LKH's.
+
+Costs are integers ``round(t * scale)``, 1,000 units per second (1 ms): LKH multiplies costs
+by PRECISION = 100 and works in 32-bit ints. The matrix goes in as fixed-width text built in
+row chunks (the FULL_MATRIX format, the only one elkai's LKH reads): ~0.7 GB of text and a
+copy inside LKH at 10,000 targets, in the child, gone when it exits.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from agri_gym.field import Field
+from planners.base import PlanResult
+from planners.reference._child import Send, run_in_child
+from planners.reference._common import (
+    check_int,
+    check_scale,
+    default_limit,
+    greedy_order,
+    integer_costs,
+    mst_bound_s,
+    open_path_from_cycle,
+    params_of,
+    path_cost,
+    rounding_bound_s,
+    search_setup,
+    to_cells,
+)
+from planners.reference.exact import held_karp, meets_bound
+from planners.reference.routing import ortools_open_path
+
+LKH_METHODS = ("elkai", "ortools")
+#: Fraction of the budget the parent waits for the child.
+PARENT_FRACTION = 0.95
+#: Printing and parsing one matrix entry, seconds (a low estimate: LKH is skipped only when
+#: even this much would not fit).
+TEXT_S_PER_ENTRY = 1e-7
+#: Bytes of text built at a time.
+_TEXT_CHUNK = 32_000_000
+
+
+def lkh_settings(n: int) -> str:
+    """LKH parameters beyond RUNS/SEED/TIME_LIMIT for ``n`` nodes (see the module docstring)."""
+    if n > 5_000:
+        return "SUBGRADIENT = NO\n"
+    if n > 1_000:
+        return "INITIAL_PERIOD = 100\n"
+    return ""
+
+
+def problem_text(cost: np.ndarray) -> str:
+    """A TSPLIB FULL_MATRIX problem of non-negative integer costs, as fixed-width columns."""
+    n = cost.shape[0]
+    width = len(str(int(cost.max()))) + 1  # digits plus one separating space
+    header = (
+        f"TYPE : TSP\nDIMENSION : {n}\nEDGE_WEIGHT_TYPE : EXPLICIT\n"
+        "EDGE_WEIGHT_FORMAT : FULL_MATRIX\nEDGE_WEIGHT_SECTION\n"
+    )
+    rows = max(1, _TEXT_CHUNK // (n * width + 1))
+    parts = [header]
+    for i0 in range(0, n, rows):
+        block = cost[i0 : i0 + rows]
+        r = block.shape[0]
+        line = np.full((r, n * width + 1), 32, dtype=np.uint8)
+        cells = line[:, : n * width].reshape(r, n, width)
+        rest = block.astype(np.int64, copy=True)
+        for pos in range(width - 1, 0, -1):
+            # Leading zeros stay blank (the last digit always shows): tokens like " 17".
+            show = (rest > 0) | (pos == width - 1)
+            cells[:, :, pos] = np.where(show, 48 + rest % 10, 32)
+            rest //= 10
+        line[:, -1] = 10
+        parts.append(line.tobytes().decode("ascii"))
+        del line, cells, rest
+    parts.append("EOF\n")
+    return "".join(parts)
+
+
+def _lkh_work(
+    times: np.ndarray, start: int, scale: float, runs: int, seed: int | None, deadline: float
+) -> Any:
+    def work(send: Send) -> None:
+        from elkai import _elkai
+
+        t0 = time.perf_counter()
+        n = times.shape[0]
+        cost = integer_costs(times, scale, np.int64, dummy=start)
+        text = problem_text(cost)
+        del cost
+        text_s = time.perf_counter() - t0
+        extra = lkh_settings(n + 1)
+        base_seed = 1 if seed is None else seed % (2**31 - 1 - runs) + 1
+        best: list[int] | None = None
+        best_cost = float("inf")
+        bound: float | None = None
+        run_s: list[float] = []
+        repaired = False
+        for run in range(runs):
+            left = deadline - time.perf_counter()
+            if run_s and sum(run_s) / len(run_s) > left:
+                break  # another run of the average length would not finish in time
+            t_run = time.perf_counter()
+            params = (
+                f"RUNS = 1\nSEED = {base_seed + run}\nTIME_LIMIT = {max(0.01, left):.3f}\n"
+                f"{extra}PROBLEM_FILE = :stdin:\n"
+            )
+            raw = _elkai.solve_problem(params, text)
+            order, fixed = open_path_from_cycle([k - 1 for k in raw], n, start, times)
+            run_s.append(time.perf_counter() - t_run)
+            c = path_cost(times, order)
+            if c < best_cost:
+                best, best_cost, repaired = order, c, fixed
+            if bound is None:
+                bound = mst_bound_s(times)
+            optimal = meets_bound(best_cost, bound)
+            send(
+                {
+                    "order": best,
+                    "runs": run + 1,
+                    "optimal": optimal,
+                    "open_end_repaired": repaired,
+                    "text_s": text_s,
+                    "run_s": run_s[:],
+                }
+            )
+            if optimal:
+                break
+
+    return work
+
+
+@dataclass(frozen=True)
+class LKHPlanner:
+    """LKH (elkai) with an open end and a hard time limit; OR-Tools routing on request.
+
+    Attributes:
+        method: ``"elkai"`` or ``"ortools"`` (the ``ortools`` planner's search).
+        runs: at most this many LKH runs (seeds seed+1, seed+2, ...), stopping early at a
+            tour that meets the MST bound (then optimal); the best is kept.
+        scale: integer cost units per second (see the module docstring).
+        time_limit_s: default budget when ``plan`` gets none.
+    """
+
+    method: str = "elkai"
+    runs: int = 10
+    scale: float = 1_000.0
+    time_limit_s: float = 10.0
+    name: str = field(default="lkh", init=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.method, str) or self.method not in LKH_METHODS:
+            raise ValueError(
+                f"unknown method {self.method!r}; choose one of {', '.join(LKH_METHODS)}"
+            )
+        object.__setattr__(self, "runs", check_int(self.runs, "runs", 1))
+        object.__setattr__(self, "scale", check_scale(self.scale))
+        object.__setattr__(self, "time_limit_s", default_limit(self.time_limit_s))
+
+    def plan(
+        self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
+    ) -> PlanResult:
+        """Solve with LKH (seeded) or OR-Tools routing, within the budget."""
+        field, seed, limit, watch, times, start = search_setup(
+            field, seed, time_limit_s, self.time_limit_s
+        )
+        n = times.shape[0]
+        info: dict[str, Any] = {
+            "params": params_of(self),
+            "time_limit_s": limit,
+            "rounding_bound_s": rounding_bound_s(n, self.scale),
+        }
+
+        def done(order: list[int]) -> PlanResult:
+            info["feasible"] = True
+            return PlanResult(to_cells(field, order), watch.wall_s, watch.solver_s, self.name, info)
+
+        if n <= 3:
+            # LKH needs 3+ nodes with the dummy and gains nothing this small: solve exactly.
+            with watch.solver():
+                small = held_karp(times, start)
+            info.update(method="held-karp", optimal=True)
+            return done(small)
+        if self.method == "ortools":
+            with watch.solver():
+                order, detail = ortools_open_path(
+                    times, start, limit, watch.started, scale=self.scale
+                )
+            info.update(detail)
+            return done(order)
+
+        deadline = watch.started + PARENT_FRACTION * limit
+        # The child's last run should end in time for its tour to reach the parent.
+        child_deadline = deadline - 0.03 * limit - 0.01
+        entries = float(n + 1) ** 2
+        if TEXT_S_PER_ENTRY * entries > child_deadline - time.perf_counter():
+            with watch.solver():
+                order = greedy_order(times, start)
+            info.update(
+                method="greedy",
+                fallback_reason=(
+                    f"LKH not started: reading its {n + 1}x{n + 1} matrix alone takes more "
+                    f"than the {limit:g} s limit"
+                ),
+            )
+            return done(order)
+        work = _lkh_work(times, start, self.scale, self.runs, seed, child_deadline)
+        with watch.solver():
+            outcome = run_in_child(work, deadline)
+        info.update(child_finished=outcome.finished, child_killed=outcome.killed)
+        if outcome.error:
+            info["error"] = outcome.error
+        got = outcome.latest
+        if got is None:
+            with watch.solver():
+                order = greedy_order(times, start)
+            why = outcome.error.splitlines()[0] if outcome.error else "no tour within the limit"
+            info.update(method="greedy", fallback_reason=f"LKH: {why}")
+            return done(order)
+        info.update(
+            method="elkai",
+            runs_done=got["runs"],
+            optimal=got["optimal"],
+            open_end_repaired=got["open_end_repaired"],
+            text_s=got["text_s"],
+            run_s=got["run_s"],
+            lkh_settings=lkh_settings(n + 1).strip(),
+        )
+        return done(list(got["order"]))
