@@ -173,9 +173,7 @@ class ExactPlanner:
         left = deadline - time.perf_counter()
         # fast-tsp keeps searching long after small fields converge (100,000 perturbations:
         # ~1 s at 25 targets), so its share is capped by the field's size when CP-SAT follows.
-        hint_budget = (
-            min(self.hint_share * left, 0.1 + 1e-3 * n) if cp_sat_fits else left - 0.02
-        )
+        hint_budget = min(self.hint_share * left, 0.1 + 1e-3 * n) if cp_sat_fits else left - 0.02
         with watch.solver():
             hint, hint_info = _hint(times, start, hint_budget)
         info["hint"] = hint_info

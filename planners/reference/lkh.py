@@ -5,12 +5,16 @@ the end. LKH's TIME_LIMIT bounds only its trials, not reading the matrix or the 
 ascent that ranks candidate edges (5 s of a 2,500-target run; minutes at 10,000). So:
 
 * LKH runs in a forked child (:mod:`planners.reference._child`) that sends the best tour after
-  every run; the parent kills it at its deadline and keeps the last tour it received. Each run
-  gets the time left as TIME_LIMIT, and no run is started that the average run so far would
-  not finish in time. Runs stop early at a tour that meets the MST bound (then optimal).
-* The effort is sized to the field: LKH's defaults up to 1,000 targets; above, a 100-period
-  ascent (``INITIAL_PERIOD = 100``, 5.2 s -> 1.4 s at 2,500 targets with the same tours);
-  above 5,000 no ascent (``SUBGRADIENT = NO``: nearest-neighbour candidates).
+  every run; the parent kills it at its deadline and keeps the last tour it received.
+* elkai's LKH did not stop at its TIME_LIMIT (a 1 s limit ran 7 s at 2,500 targets), so the
+  work is sized from measured run times instead: the first run makes 10 trials
+  (``MAX_TRIALS``); each later run (a new seed) doubles them when twice the last run still
+  fits in the time left, repeats them when one more such run fits, and stops otherwise.
+  Runs stop early at a tour that meets the MST bound (then optimal).
+* The candidate sets are sized to the field: LKH's defaults up to 1,000 targets; above, a
+  100-period ascent (``INITIAL_PERIOD = 100``, 5.2 s -> 1.4 s at 2,500 targets with the same
+  tours) when three times its estimated cost (2e-7 s x n^2) fits the budget, else no ascent
+  (``SUBGRADIENT = NO``: nearest-neighbour candidates).
 * When the matrix alone (``(n + 1)^2`` numbers to print and parse, measured ~3e-7 s each)
   cannot fit the budget, LKH is not started. When no tour came back in time, the result is
   the nearest-neighbour tour with ``info["method"] = "greedy"`` and ``fallback_reason``:
@@ -60,39 +64,50 @@ TEXT_S_PER_ENTRY = 1e-7
 _TEXT_CHUNK = 32_000_000
 
 
-def lkh_settings(n: int) -> str:
-    """LKH parameters beyond RUNS/SEED/TIME_LIMIT for ``n`` nodes (see the module docstring)."""
-    if n > 5_000:
-        return "SUBGRADIENT = NO\n"
-    if n > 1_000:
+#: Seconds per node^2 of a 100-period subgradient ascent (1.2 s at 2,500 nodes, quiet machine).
+ASCENT_S_PER_NODE2 = 2e-7
+#: LKH trials in the first run; each later run may double them while the time allows.
+FIRST_TRIALS = 10
+
+
+def lkh_settings(n: int, budget_s: float) -> str:
+    """LKH's candidate-set settings for ``n`` nodes and a budget (see the module docstring)."""
+    if n <= 1_000:
+        return ""
+    if 3 * ASCENT_S_PER_NODE2 * n * n <= budget_s:
         return "INITIAL_PERIOD = 100\n"
-    return ""
+    return "SUBGRADIENT = NO\n"
 
 
 def problem_text(cost: np.ndarray) -> str:
-    """A TSPLIB FULL_MATRIX problem of non-negative integer costs, as fixed-width columns."""
+    """A TSPLIB FULL_MATRIX problem of non-negative integer costs, as fixed-width columns.
+
+    Every value's right-aligned text comes from a lookup table indexed by the value (one
+    gather per chunk of rows: ~10x faster than ``" ".join(map(str, row))``).
+    """
     n = cost.shape[0]
-    width = len(str(int(cost.max()))) + 1  # digits plus one separating space
+    top = int(cost.max())
+    width = len(str(top)) + 1  # digits plus one separating space
     header = (
         f"TYPE : TSP\nDIMENSION : {n}\nEDGE_WEIGHT_TYPE : EXPLICIT\n"
         "EDGE_WEIGHT_FORMAT : FULL_MATRIX\nEDGE_WEIGHT_SECTION\n"
     )
+    if top > 5_000_000:  # a table that large is not worth it: print the plain way
+        body = "".join(" ".join(map(str, row.tolist())) + "\n" for row in cost)
+        return header + body + "EOF\n"
+    table = np.frombuffer(
+        "".join(f"{v:>{width}d}" for v in range(top + 1)).encode("ascii"), dtype=np.uint8
+    ).reshape(top + 1, width)
     rows = max(1, _TEXT_CHUNK // (n * width + 1))
     parts = [header]
     for i0 in range(0, n, rows):
         block = cost[i0 : i0 + rows]
         r = block.shape[0]
-        line = np.full((r, n * width + 1), 32, dtype=np.uint8)
-        cells = line[:, : n * width].reshape(r, n, width)
-        rest = block.astype(np.int64, copy=True)
-        for pos in range(width - 1, 0, -1):
-            # Leading zeros stay blank (the last digit always shows): tokens like " 17".
-            show = (rest > 0) | (pos == width - 1)
-            cells[:, :, pos] = np.where(show, 48 + rest % 10, 32)
-            rest //= 10
+        line = np.empty((r, n * width + 1), dtype=np.uint8)
+        line[:, : n * width] = table[block].reshape(r, n * width)
         line[:, -1] = 10
         parts.append(line.tobytes().decode("ascii"))
-        del line, cells, rest
+        del line
     parts.append("EOF\n")
     return "".join(parts)
 
@@ -109,21 +124,27 @@ def _lkh_work(
         text = problem_text(cost)
         del cost
         text_s = time.perf_counter() - t0
-        extra = lkh_settings(n + 1)
+        extra = lkh_settings(n + 1, deadline - time.perf_counter())
         base_seed = 1 if seed is None else seed % (2**31 - 1 - runs) + 1
         best: list[int] | None = None
         best_cost = float("inf")
         bound: float | None = None
         run_s: list[float] = []
         repaired = False
+        trials = min(FIRST_TRIALS, n + 1)
         for run in range(runs):
             left = deadline - time.perf_counter()
-            if run_s and sum(run_s) / len(run_s) > left:
-                break  # another run of the average length would not finish in time
+            if run_s:
+                # elkai's LKH does not stop at TIME_LIMIT, so the trials are sized instead:
+                # doubling them at most doubles a run; a run like the last one must fit.
+                if 2 * run_s[-1] <= left and trials < n + 1:
+                    trials = min(2 * trials, n + 1)
+                elif run_s[-1] > left:
+                    break
             t_run = time.perf_counter()
             params = (
-                f"RUNS = 1\nSEED = {base_seed + run}\nTIME_LIMIT = {max(0.01, left):.3f}\n"
-                f"{extra}PROBLEM_FILE = :stdin:\n"
+                f"RUNS = 1\nSEED = {base_seed + run}\nMAX_TRIALS = {trials}\n"
+                f"TIME_LIMIT = {max(0.01, left):.3f}\n{extra}PROBLEM_FILE = :stdin:\n"
             )
             raw = _elkai.solve_problem(params, text)
             order, fixed = open_path_from_cycle([k - 1 for k in raw], n, start, times)
@@ -142,6 +163,8 @@ def _lkh_work(
                     "open_end_repaired": repaired,
                     "text_s": text_s,
                     "run_s": run_s[:],
+                    "trials": trials,
+                    "settings": extra.strip(),
                 }
             )
             if optimal:
@@ -244,6 +267,7 @@ class LKHPlanner:
             open_end_repaired=got["open_end_repaired"],
             text_s=got["text_s"],
             run_s=got["run_s"],
-            lkh_settings=lkh_settings(n + 1).strip(),
+            last_trials=got["trials"],
+            lkh_settings=got["settings"],
         )
         return done(list(got["order"]))
