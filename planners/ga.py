@@ -343,7 +343,8 @@ class GAPlanner:
         import pygad
 
         t_start = np.ascontiguousarray(times[start_pos, others])
-        t_others = np.ascontiguousarray(times[np.ix_(others, others)])
+        # Genes index ``others``; no (m x m) copy of the matrix (0.8 GB at 10,000 targets).
+        t_others = times
         # Worse than any permutation: a duplicate-carrying chromosome is not a tour.
         dup_penalty = float(times.max()) * (m + 1) + 1.0
         power = self.fitness_power
@@ -351,7 +352,8 @@ class GAPlanner:
 
         def costs(genes: np.ndarray) -> np.ndarray:
             g = genes.astype(np.int64, copy=False)
-            total = t_start[g[:, 0]] + t_others[g[:, :-1], g[:, 1:]].sum(axis=1)
+            pos = others[g]
+            total = t_start[g[:, 0]] + t_others[pos[:, :-1], pos[:, 1:]].sum(axis=1)
             if self.operators == "pygad":
                 srt = np.sort(g, axis=1)
                 dups = (srt[:, 1:] == srt[:, :-1]).sum(axis=1)
@@ -384,14 +386,16 @@ class GAPlanner:
         def select(fit: np.ndarray, k: int, ga: Any) -> tuple[np.ndarray, np.ndarray]:
             return _distinct_parents(fit, np.asarray(ga.population), k)
 
-        deadline = None if limit is None else time.perf_counter() + limit
+        # The budget is for the whole call: the matrix and the set-up above count too.
+        deadline = None if limit is None else watch.started + 0.97 * limit
 
         def on_generation(_ga: Any) -> str | None:
             track.generation += 1
             now = time.perf_counter()
             step, track.last_t = now - track.last_t, now
-            # Stop when one more generation would overrun the deadline.
-            if deadline is not None and now + step >= deadline:
+            # Stop when one more generation would overrun the deadline; 1.5x because a loaded
+            # machine stretches one generation more than the average.
+            if deadline is not None and now + 1.5 * step >= deadline:
                 return "stop"
             return None
 

@@ -170,6 +170,10 @@ def anneal_reads(
     )
 
 
+#: Fraction of a ``plan(time_limit_s=...)`` budget the reads may use.
+SEARCH_FRACTION = 0.9
+
+
 class _Deadline:
     """Stop before a read that would end past the deadline.
 
@@ -268,7 +272,9 @@ class SAPlanner:
         if self.sampler == "sa":
             beta = self.beta_range or default_beta_range(form)
             params.update(num_sweeps=self.num_sweeps, beta_range=list(beta), schedule="geometric")
-            deadline = None if limit is None else time.perf_counter() + limit - watch.wall_s
+            # 10% of the budget stays back for decoding the reads and for a read that a loaded
+            # machine stretches past the prediction.
+            deadline = None if limit is None else watch.started + SEARCH_FRACTION * limit
             with watch.solver():
                 reads = anneal_reads(
                     bqm,
@@ -282,7 +288,11 @@ class SAPlanner:
             from dwave.samplers import TabuSampler
 
             # The budget is shared by the reads; without one each read gets the paper's 100 ms.
-            timeout_s = 0.1 if limit is None else max(limit - watch.wall_s, 0.0) / self.num_reads
+            timeout_s = (
+                0.1
+                if limit is None
+                else max(SEARCH_FRACTION * limit - watch.wall_s, 0.0) / self.num_reads
+            )
             params.update(timeout_ms_per_read=timeout_s * 1000.0)
             with watch.solver():
                 sampleset = TabuSampler().sample(

@@ -11,6 +11,7 @@ search limit), ``qubo`` (the solver's L) and ``sa`` (stops between reads). ``ser
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import math
@@ -159,6 +160,61 @@ def test_time_limit_is_honoured(name: str) -> None:
     assert result.wall_time_s <= elapsed
     if result.info["feasible"]:
         assert score_tour(field, result.tour).valid
+
+
+#: Planners with a size limit: above it they refuse with a ValueError naming the limit.
+REFUSES_ABOVE = {"qubo": "at most 144", "sa": "at most 144", "rl": "canvas"}
+
+_SCALE_FIELDS: dict[str, Field] = {}
+
+
+def scale_field(size: str) -> Field:
+    """One shared field per size, so the travel times are built once for all planners."""
+    if size not in _SCALE_FIELDS:
+        if size == "20x20":
+            field = random_irregular_field(np.random.default_rng(20), 20, 20, name="irr-20x20")
+        else:
+            # A rectangle from an inner start until field construction with obstacles is fast
+            # at this size.
+            field = Field.rectangle(50, 50, start=(17, 9))
+        travel_time_matrix(field)
+        _SCALE_FIELDS[size] = field
+    return _SCALE_FIELDS[size]
+
+
+def check_limit_at_scale(name: str, size: str, limit: float) -> None:
+    field = scale_field(size)
+    planner = make(name, fast=False, **({"backend": "local"} if name == "qubo" else {}))
+    with contextlib.suppress(ValueError):
+        planner.plan(RING, seed=0, time_limit_s=0.5)  # imports and JIT not counted
+    t0 = time.perf_counter()
+    try:
+        result = planner.plan(field, seed=0, time_limit_s=limit)
+    except ValueError as exc:
+        elapsed = time.perf_counter() - t0
+        assert name in REFUSES_ABOVE, f"{name} refused {size}: {exc}"
+        assert REFUSES_ABOVE[name] in str(exc)
+        assert elapsed <= 0.1 * limit, f"{name} took {elapsed:.3f} s to refuse"
+        return
+    elapsed = time.perf_counter() - t0
+    assert name not in REFUSES_ABOVE, f"{name} did not refuse {field.n_targets} targets"
+    assert elapsed <= 1.1 * limit, f"{name} took {elapsed:.3f} s for a {limit} s limit"
+    assert result.wall_time_s <= elapsed
+    assert result.info["feasible"] is True
+    assert score_tour(field, result.tour).valid
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_time_limit_is_honoured_at_20x20(name: str) -> None:
+    """334 targets with obstacles, each planner's default settings, a 1 s budget."""
+    check_limit_at_scale(name, "20x20", 1.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ALL)
+def test_time_limit_is_honoured_at_50x50(name: str) -> None:
+    """2,500 targets, each planner's default settings, a 5 s budget."""
+    check_limit_at_scale(name, "50x50", 5.0)
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -369,7 +425,8 @@ def test_module_imports_stay_light() -> None:
 
     code = (
         "import sys, planners.ga, planners.reference; "
-        "print([m for m in ('pygad', 'ortools', 'elkai', 'torch') if m in sys.modules])"
+        "print([m for m in ('pygad', 'ortools', 'elkai', 'fast_tsp', 'torch') "
+        "if m in sys.modules])"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

@@ -8,7 +8,7 @@
   that tour as its hint: ``AddCircuit`` over the targets plus a dummy node that closes the open
   path (``d -> start`` costs 0, every other target ``-> d`` costs 0), integer leg costs
   ``round(t * scale)``. All ``n (n - 1)`` arcs while that is at most ``max_arcs``; beyond,
-  each target's ``max_arcs // n`` nearest neighbours plus the hint's arcs (CP-SAT can then
+  each target's 10 nearest neighbours (both ways) plus the hint's arcs (CP-SAT can then
   prove a tour optimal only on that sparse graph, which is not reported as optimal).
 * The time limit is a budget for the whole call. When it is too small for the next stage
   (Held-Karp's ``2^m m^2`` work, CP-SAT's model building, measured per arc), the tour found so
@@ -46,8 +46,12 @@ from planners.reference._common import (
 
 #: Held-Karp's seconds per unit of ``2^m m^2`` work (measured 3.8e-9 here; x2.5 for load).
 DP_S_PER_OP = 1e-8
-#: CP-SAT model building and hinting, seconds per arc (measured here, with margin for load).
-CP_SAT_BUILD_S_PER_ARC = 3e-5
+#: CP-SAT model building and hinting plus CP-SAT's own loading and presolve, which its time
+#: limit does not cover, seconds per arc (35 + 26 us measured at 46,000 arcs on a loaded
+#: machine).
+CP_SAT_BUILD_S_PER_ARC = 7e-5
+#: Neighbours per target in the sparse arc set (more made CP-SAT too slow to load).
+SPARSE_NEIGHBOURS = 10
 #: Reading the solution back, seconds per arc.
 CP_SAT_READ_S_PER_ARC = 2e-6
 #: Fraction of the budget the whole call aims at; the rest absorbs timer and OS jitter.
@@ -166,8 +170,8 @@ class ExactPlanner:
         arcs = n * (n - 1) if n * (n - 1) <= self.max_arcs else None
         k = None
         if arcs is None:
-            k = max(2, min(n - 1, self.max_arcs // n))
-            arcs = n * (k + 2)  # the hint's arcs come on top
+            k = max(2, min(n - 1, SPARSE_NEIGHBOURS, self.max_arcs // n))
+            arcs = n * (2 * k + 1)  # both directions, and the hint's arcs on top
         build_s = CP_SAT_BUILD_S_PER_ARC * arcs
         cp_sat_fits = build_s + 0.1 <= (1 - self.hint_share) * (deadline - time.perf_counter())
         left = deadline - time.perf_counter()
