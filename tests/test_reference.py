@@ -49,7 +49,10 @@ def test_fast_tsp_costs_fit_16_bits_and_close_the_path(seed: int, rows: int, col
     assert all(int(dists[n, j]) == closure for j in range(n) if j != start)
 
 
-@pytest.mark.parametrize("art", ["S..\n.#.\n...", "..S\n-#.\n...", "S.#\n...\n.#.", ".S.\n...\n#.."])
+ARTS = ["S..\n.#.\n...", "..S\n-#.\n...", "S.#\n...\n.#.", ".S.\n...\n#.."]
+
+
+@pytest.mark.parametrize("art", ARTS)
 def test_best_closed_tour_through_the_dummy_is_the_best_open_path(art: str) -> None:
     # Brute force over closed tours of the integer matrix with the dummy: the best one puts
     # the start next to the dummy and is the best open path (up to rounding).
