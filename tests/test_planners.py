@@ -3,10 +3,13 @@
 Parametrised over :func:`planners.available`; no planner is skipped (a missing dependency or
 weights file is a failure, not a skip).
 
-Which planners take a time limit: ``ga`` (stops between generations), ``exact`` (CP-SAT's
-budget; Held-Karp on small fields is bounded by size), ``lkh`` (LKH's TIME_LIMIT / OR-Tools'
-search limit), ``qubo`` (the solver's L) and ``sa`` (stops between reads). ``serpentine``,
-``greedy`` and ``rl`` ignore it (one pass, milliseconds); the limit test still holds them to it.
+Which planners take a time limit: ``ga`` (stops between generations), ``exact`` (each stage
+sized to what is left: Held-Karp, the fast-tsp hint, CP-SAT's model and budget), ``lkh`` and
+``ortools`` (a child process killed at the deadline; LKH's trials sized from measured runs),
+``fast-tsp`` (its own wall-clock budget), ``qubo`` (the solver's L) and ``sa`` (stops between
+reads). ``serpentine``, ``greedy`` and ``rl`` ignore it (one pass); the limit tests still hold
+them to it, at 8x8, 20x20 and (slow) 50x50. ``qubo``/``sa`` above 144 targets and ``rl`` above
+its canvas refuse with a ValueError naming the limit, before any work.
 """
 
 from __future__ import annotations
