@@ -66,7 +66,10 @@ BAD: dict[str, list[dict[str, Any]]] = {
     "rl": [{"device": "tpu"}, {"weights": 42}],
     "serpentine": [{"orientation": "diagonal"}],
     "greedy": [],
-    "exact": [{"dp_max_targets": 0}, {"dp_max_targets": 40}, {"time_limit_s": -1.0}, {"scale": 0}],
+    "exact": [
+        *({"dp_max_targets": 0}, {"dp_max_targets": 40}, {"time_limit_s": -1.0}, {"scale": 0}),
+        *({"max_arcs": 0}, {"hint_share": 1.5}, {"cp_sat_max_targets": 0}),
+    ],
     "lkh": [{"method": "concorde"}, {"runs": 0}, {"scale": float("nan")}, {"time_limit_s": 0}],
     "fast-tsp": [{"time_limit_s": -1}, {"threads": 0}, {"stop_when_converged": "yes"}],
     "ortools": [{"time_limit_s": 0}, {"scale": 0.5}, {"solution_limit": 0}],

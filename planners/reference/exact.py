@@ -2,7 +2,8 @@
 
 * Up to ``dp_max_targets`` targets (16 by default: 2^15 subsets x 15 ends, ~30 ms): Held-Karp
   dynamic programming, optimal by construction.
-* Beyond: a good tour first (fast-tsp, a share of the budget, stopping once it converges),
+* Beyond: a good tour first (fast-tsp, a share of the budget, stopping once it converges; the
+  whole budget above ``cp_sat_max_targets`` targets, where CP-SAT is not tried),
   which is proven optimal on the spot when it meets the MST lower bound (every open path is a
   spanning tree; true of every full rectangle from a corner). Otherwise OR-Tools CP-SAT with
   that tour as its hint: ``AddCircuit`` over the targets plus a dummy node that closes the open
@@ -117,6 +118,8 @@ class ExactPlanner:
         num_workers: CP-SAT search workers; 1 keeps a seeded run reproducible.
         max_arcs: CP-SAT gets every arc up to this many, the nearest neighbours beyond.
         hint_share: fraction of the budget the fast-tsp hint may use when CP-SAT follows.
+        cp_sat_max_targets: above this many targets CP-SAT is not tried (on a sparse circuit
+            of 2,151 targets it never improved the hint in 10 s) and fast-tsp gets the budget.
     """
 
     dp_max_targets: int = 16
@@ -125,6 +128,7 @@ class ExactPlanner:
     num_workers: int = 1
     max_arcs: int = 40_000
     hint_share: float = 0.25
+    cp_sat_max_targets: int = 1_000
     name: str = field(default="exact", init=False)
 
     def __post_init__(self) -> None:
@@ -139,6 +143,11 @@ class ExactPlanner:
         object.__setattr__(self, "scale", check_scale(self.scale))
         object.__setattr__(self, "num_workers", check_int(self.num_workers, "num_workers", 1))
         object.__setattr__(self, "max_arcs", check_int(self.max_arcs, "max_arcs", 1))
+        object.__setattr__(
+            self,
+            "cp_sat_max_targets",
+            check_int(self.cp_sat_max_targets, "cp_sat_max_targets", 1),
+        )
         share = self.hint_share
         if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 < share < 1:
             raise ValueError(f"hint_share must be a number in (0, 1), got {share!r}")
@@ -173,7 +182,9 @@ class ExactPlanner:
             k = max(2, min(n - 1, SPARSE_NEIGHBOURS, self.max_arcs // n))
             arcs = n * (2 * k + 1)  # both directions, and the hint's arcs on top
         build_s = CP_SAT_BUILD_S_PER_ARC * arcs
-        cp_sat_fits = build_s + 0.1 <= (1 - self.hint_share) * (deadline - time.perf_counter())
+        cp_sat_fits = n <= self.cp_sat_max_targets and build_s + 0.1 <= (1 - self.hint_share) * (
+            deadline - time.perf_counter()
+        )
         left = deadline - time.perf_counter()
         # fast-tsp keeps searching long after small fields converge (100,000 perturbations:
         # ~1 s at 25 targets), so its share is capped by the field's size when CP-SAT follows.
@@ -187,6 +198,10 @@ class ExactPlanner:
         if meets_bound(hint_cost, bound):
             return done(hint, optimal=True, method=f"{hint_info['method']} + mst-bound")
         left = deadline - time.perf_counter()
+        if n > self.cp_sat_max_targets:
+            return done(
+                hint, optimal=False, method=hint_info["method"], stopped="n > cp_sat_max_targets"
+            )
         if build_s + 0.1 > left:
             return done(
                 hint, optimal=False, method=hint_info["method"], stopped="limit < cp-sat model"
