@@ -182,6 +182,9 @@ class ExactPlanner:
             k = max(2, min(n - 1, SPARSE_NEIGHBOURS, self.max_arcs // n))
             arcs = n * (2 * k + 1)  # both directions, and the hint's arcs on top
         build_s = CP_SAT_BUILD_S_PER_ARC * arcs
+        # The bound first: it costs ~0.5 s at 10,000 targets, which the hint must leave.
+        bound = mst_bound_s(times)
+        info["mst_bound_s"] = bound
         cp_sat_fits = n <= self.cp_sat_max_targets and build_s + 0.1 <= (1 - self.hint_share) * (
             deadline - time.perf_counter()
         )
@@ -193,8 +196,6 @@ class ExactPlanner:
             hint, hint_info = _hint(times, start, hint_budget)
         info["hint"] = hint_info
         hint_cost = path_cost(times, hint)
-        bound = mst_bound_s(times)
-        info["mst_bound_s"] = bound
         if meets_bound(hint_cost, bound):
             return done(hint, optimal=True, method=f"{hint_info['method']} + mst-bound")
         left = deadline - time.perf_counter()

@@ -15,7 +15,7 @@ ascent that ranks candidate edges (5 s of a 2,500-target run; minutes at 10,000)
   100-period ascent (``INITIAL_PERIOD = 100``, 5.2 s -> 1.4 s at 2,500 targets with the same
   tours) when three times its estimated cost (2e-7 s x n^2) fits the budget, else no ascent
   (``SUBGRADIENT = NO``: nearest-neighbour candidates).
-* When the matrix alone (``(n + 1)^2`` numbers to print and parse, measured ~3e-7 s each)
+* When the matrix alone (``(n + 1)^2`` numbers to print and parse, estimated at 2e-7 s each)
   cannot fit the budget, LKH is not started. When no tour came back in time, the result is
   the nearest-neighbour tour with ``info["method"] = "greedy"`` and ``fallback_reason``:
   labelled, never passed off as LKH's.
@@ -58,8 +58,8 @@ LKH_METHODS = ("elkai", "ortools")
 #: Fraction of the budget the parent waits for the child.
 PARENT_FRACTION = 0.95
 #: Printing and parsing one matrix entry, seconds (a low estimate: LKH is skipped only when
-#: even this much would not fit).
-TEXT_S_PER_ENTRY = 1e-7
+#: even this much would not fit; at 8,709 targets 1e-7 let LKH start and send nothing in 10 s).
+TEXT_S_PER_ENTRY = 2e-7
 #: Bytes of text built at a time.
 _TEXT_CHUNK = 32_000_000
 
