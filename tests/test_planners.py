@@ -3,14 +3,18 @@
 Parametrised over :func:`planners.available`; no planner is skipped (a missing dependency or
 weights file is a failure, not a skip).
 
-Which planners take a time limit: ``ga`` (stops between generations), ``exact`` (CP-SAT's
-budget; Held-Karp on small fields is bounded by size), ``lkh`` (LKH's TIME_LIMIT / OR-Tools'
-search limit), ``qubo`` (the solver's L) and ``sa`` (stops between reads). ``serpentine``,
-``greedy`` and ``rl`` ignore it (one pass, milliseconds); the limit test still holds them to it.
+Which planners take a time limit: ``ga`` (stops between generations), ``exact`` (each stage
+sized to what is left: Held-Karp, the fast-tsp hint, CP-SAT's model and budget), ``lkh`` and
+``ortools`` (a child process killed at the deadline; LKH's trials sized from measured runs),
+``fast-tsp`` (its own wall-clock budget), ``qubo`` (the solver's L) and ``sa`` (stops between
+reads). ``serpentine``, ``greedy`` and ``rl`` ignore it (one pass); the limit tests still hold
+them to it, at 8x8, 20x20 and (slow) 50x50. ``qubo``/``sa`` above 144 targets and ``rl`` above
+its canvas refuse with a ValueError naming the limit, before any work.
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import math
@@ -23,7 +27,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import planners
-from agri_gym import Field, score_tour, travel_time_matrix
+from agri_gym import Field, lower_bound_s, score_tour, travel_time_matrix
 from agri_gym.generators import random_irregular_field
 
 ALL = planners.available()
@@ -38,6 +42,8 @@ FAST: dict[str, dict[str, Any]] = {
     "greedy": {},
     "exact": {},
     "lkh": {},
+    "fast-tsp": {},
+    "ortools": {"time_limit_s": 0.3},
 }
 
 #: Constructor arguments each planner must refuse with a ValueError.
@@ -60,14 +66,19 @@ BAD: dict[str, list[dict[str, Any]]] = {
     "rl": [{"device": "tpu"}, {"weights": 42}],
     "serpentine": [{"orientation": "diagonal"}],
     "greedy": [],
-    "exact": [{"dp_max_targets": 0}, {"dp_max_targets": 40}, {"time_limit_s": -1.0}, {"scale": 0}],
+    "exact": [
+        *({"dp_max_targets": 0}, {"dp_max_targets": 40}, {"time_limit_s": -1.0}, {"scale": 0}),
+        *({"max_arcs": 0}, {"hint_share": 1.5}, {"cp_sat_max_targets": 0}),
+    ],
     "lkh": [{"method": "concorde"}, {"runs": 0}, {"scale": float("nan")}, {"time_limit_s": 0}],
+    "fast-tsp": [{"time_limit_s": -1}, {"threads": 0}, {"stop_when_converged": "yes"}],
+    "ortools": [{"time_limit_s": 0}, {"scale": 0.5}, {"solution_limit": 0}],
 }
 
 #: Planners that must find the optimum on the tiny obstacle field (8 targets, 7! orders).
 #: serpentine is optimal only on full rectangles from a corner (tested separately); greedy
 #: and rl promise no optimum.
-OPTIMAL_ON_TINY = {"ga", "qubo", "sa", "exact", "lkh"}
+OPTIMAL_ON_TINY = {"ga", "qubo", "sa", "exact", "lkh", "fast-tsp", "ortools"}
 
 #: The budget of the time-limit test (the 8x8 field takes GA/SA/CP-SAT far longer unlimited).
 TIME_LIMIT_S = 1.0
@@ -157,6 +168,61 @@ def test_time_limit_is_honoured(name: str) -> None:
         assert score_tour(field, result.tour).valid
 
 
+#: Planners with a size limit: above it they refuse with a ValueError naming the limit.
+REFUSES_ABOVE = {"qubo": "at most 144", "sa": "at most 144", "rl": "canvas"}
+
+_SCALE_FIELDS: dict[str, Field] = {}
+
+
+def scale_field(size: str) -> Field:
+    """One shared field per size, so the travel times are built once for all planners."""
+    if size not in _SCALE_FIELDS:
+        if size == "20x20":
+            field = random_irregular_field(np.random.default_rng(20), 20, 20, name="irr-20x20")
+        else:
+            # A rectangle from an inner start until field construction with obstacles is fast
+            # at this size.
+            field = Field.rectangle(50, 50, start=(17, 9))
+        travel_time_matrix(field)
+        _SCALE_FIELDS[size] = field
+    return _SCALE_FIELDS[size]
+
+
+def check_limit_at_scale(name: str, size: str, limit: float) -> None:
+    field = scale_field(size)
+    planner = make(name, fast=False, **({"backend": "local"} if name == "qubo" else {}))
+    with contextlib.suppress(ValueError):
+        planner.plan(RING, seed=0, time_limit_s=0.5)  # imports and JIT not counted
+    t0 = time.perf_counter()
+    try:
+        result = planner.plan(field, seed=0, time_limit_s=limit)
+    except ValueError as exc:
+        elapsed = time.perf_counter() - t0
+        assert name in REFUSES_ABOVE, f"{name} refused {size}: {exc}"
+        assert REFUSES_ABOVE[name] in str(exc)
+        assert elapsed <= 0.1 * limit, f"{name} took {elapsed:.3f} s to refuse"
+        return
+    elapsed = time.perf_counter() - t0
+    assert name not in REFUSES_ABOVE, f"{name} did not refuse {field.n_targets} targets"
+    assert elapsed <= 1.1 * limit, f"{name} took {elapsed:.3f} s for a {limit} s limit"
+    assert result.wall_time_s <= elapsed
+    assert result.info["feasible"] is True
+    assert score_tour(field, result.tour).valid
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_time_limit_is_honoured_at_20x20(name: str) -> None:
+    """334 targets with obstacles, each planner's default settings, a 1 s budget."""
+    check_limit_at_scale(name, "20x20", 1.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ALL)
+def test_time_limit_is_honoured_at_50x50(name: str) -> None:
+    """2,500 targets, each planner's default settings, a 5 s budget."""
+    check_limit_at_scale(name, "50x50", 5.0)
+
+
 @pytest.mark.parametrize("name", ALL)
 def test_bad_parameters_raise_value_error(name: str) -> None:
     make(name)
@@ -183,8 +249,11 @@ def test_unknown_planner_name() -> None:
         planners.make("dijkstra")
 
 
-def test_registry_covers_eight_planners() -> None:
-    assert set(ALL) == {"qubo", "sa", "ga", "rl", "serpentine", "greedy", "exact", "lkh"}
+def test_registry_covers_ten_planners() -> None:
+    assert set(ALL) == {
+        *("qubo", "sa", "ga", "rl", "serpentine", "greedy"),
+        *("exact", "lkh", "fast-tsp", "ortools"),
+    }
 
 
 # --------------------------------------------------------------------------------- references
@@ -246,17 +315,21 @@ def test_held_karp_matches_brute_force(seed: int, rows: int, cols: int) -> None:
 def test_cp_sat_matches_brute_force_and_proves_it(art: str) -> None:
     field = Field.from_ascii(art)
     result = planners.make("exact", dp_max_targets=2).plan(field, seed=0)
-    assert result.info["method"] == "cp-sat"
+    optimum = brute_force_optimum(field)
+    # A hint that meets the MST bound needs no CP-SAT; the other two need its proof.
+    bound_met = optimum <= lower_bound_s(field) + 1e-9
+    assert result.info["method"] == ("fast-tsp + mst-bound" if bound_met else "cp-sat")
     assert result.info["optimal"] is True
     flight = score_tour(field, result.tour).flight_time_s
     # Integer scaling: optimal for the rounded costs, so within the reported bound.
-    assert flight <= brute_force_optimum(field) + result.info["rounding_bound_s"] + 1e-9
+    assert flight <= optimum + result.info.get("rounding_bound_s", 0.0) + 1e-9
 
 
 def test_exact_proves_6x6() -> None:
     field = Field.rectangle(6, 6)
     result = planners.make("exact").plan(field, seed=0)
-    assert result.info["method"] == "cp-sat" and result.info["optimal"] is True
+    # 35 unit legs: the MST bound, so the fast-tsp tour is proven without CP-SAT.
+    assert result.info["method"] == "fast-tsp + mst-bound" and result.info["optimal"] is True
     assert score_tour(field, result.tour).flight_time_s == pytest.approx(35.0)
 
 
@@ -358,7 +431,8 @@ def test_module_imports_stay_light() -> None:
 
     code = (
         "import sys, planners.ga, planners.reference; "
-        "print([m for m in ('pygad', 'ortools', 'elkai', 'torch') if m in sys.modules])"
+        "print([m for m in ('pygad', 'ortools', 'elkai', 'fast_tsp', 'torch') "
+        "if m in sys.modules])"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
