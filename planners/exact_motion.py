@@ -16,15 +16,15 @@ closed; the open run is paid when it closes:
   with the last bend as anchor.
 
 ``O(2^n n^2 P)`` time and ``O(2^n n P)`` memory for ``n`` targets and ``P`` anchors (the
-targets plus the distinct detour bends): about a second at 12 targets. Above
+targets plus the distinct detour bends): ~0.05 s at 12 targets, ~1 s at 15. Above
 ``max_targets`` (or when the time limit would be overrun) the planner returns the best
 serpentine (:func:`planners.serpentine_best.serpentine_best_tour`) with
 ``info["optimal"] = False``. Under ``"paper"`` it is Held-Karp, as ``exact``.
 
 Register it (the registry lives in ``planners/__init__.py``) with
 ``"exact-motion": "planners.exact_motion:ExactMotionPlanner"``, or let ``ExactPlanner.plan``
-return ``ExactMotionPlanner(...).plan(field, ...)`` when ``field.drone.motion`` is
-``"stop-and-turn"``.
+(``planners/reference/exact.py``) return ``ExactMotionPlanner(...).plan(field, ...)`` when
+``field.drone.motion`` is ``"stop-and-turn"``.
 """
 
 from __future__ import annotations

@@ -15,9 +15,9 @@ the first candidate, and the first ones are the ``rows`` / ``columns`` tours of 
 (nearer edge first), so under ``"paper"`` on a rectangle from a corner it is the paper's
 serpentine.
 
-Wire it into ``planners.reference.SerpentinePlanner``: add ``"best"`` to ``ORIENTATIONS`` and,
-in ``plan``, ``tour, detail = serpentine_best(field)`` when ``orientation == "best"``
-(``detail`` goes into ``info["candidate"]``).
+Wire it into ``SerpentinePlanner`` (``planners/reference/heuristics.py``): add ``"best"`` to
+``ORIENTATIONS`` and, in ``plan``, ``tour, detail = serpentine_best(field)`` when
+``orientation == "best"`` (``detail`` goes into ``info["candidate"]``).
 """
 
 from __future__ import annotations
