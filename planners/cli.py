@@ -348,7 +348,7 @@ def _report_files(paths: Sequence[Path], out: Any) -> None:
 def _update_readme(args: argparse.Namespace, run_dir: Path, out: Any) -> None:
     from planners import bench, figures
 
-    readme = args.readme or (Path(bench.__file__).resolve().parents[1] / "README.md")
+    readme = args.readme or (bench.REPO_ROOT / "README.md")
     figures.update_readme(readme, run_dir)
     print(f"updated {readme} (bench-table block) and {readme.parent / 'docs/figures'}", file=out)
 

@@ -1,0 +1,138 @@
+"""The reference flight time of an instance: what every row's gap is measured against."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from agri_gym.field import CellKind, Field
+from planners.bench.instances import Instance
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference flight time of an instance, what gave it and whether it is proven optimal."""
+
+    instance: str
+    fingerprint: str
+    reference_s: float
+    reference: str
+    proven: bool
+    lower_bound_s: float
+    candidates: Mapping[str, Any] = field(default_factory=dict)
+    time_s: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (the references.jsonl line)."""
+        return {
+            "instance": self.instance,
+            "fingerprint": self.fingerprint,
+            "reference_s": self.reference_s,
+            "reference": self.reference,
+            "proven": self.proven,
+            "lower_bound_s": self.lower_bound_s,
+            "candidates": dict(self.candidates),
+            "time_s": self.time_s,
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Reference:
+        """Inverse of :meth:`to_json`."""
+        return cls(
+            instance=str(data["instance"]),
+            fingerprint=str(data["fingerprint"]),
+            reference_s=float(data["reference_s"]),
+            reference=str(data["reference"]),
+            proven=bool(data["proven"]),
+            lower_bound_s=float(data["lower_bound_s"]),
+            candidates=dict(data.get("candidates", {})),
+            time_s=float(data.get("time_s", 0.0)),
+        )
+
+
+def _is_corner_rectangle(fld: Field) -> bool:
+    if any(k is not CellKind.TARGET for k in fld.kinds):
+        return False
+    r, c = fld.rc(fld.start)
+    return r in (0, fld.rows - 1) and c in (0, fld.cols - 1)
+
+
+def _proved_optimal(info: Mapping[str, Any]) -> bool:
+    for key in ("optimal", "proven_optimal", "proven"):
+        if key in info:
+            return bool(info[key])
+    status = str(info.get("status", "")).lower()
+    return status in ("optimal", "proven")
+
+
+# Reference solvers in order of preference when they tie.
+_REFERENCE_ORDER = ("exact", "rectangle", "lkh")
+
+
+def compute_reference(
+    instance: Instance, *, exact_time_limit_s: float = 60.0, seed: int = 0
+) -> Reference:
+    """The instance's reference tour time: the best of exact, the rectangle optimum and LKH.
+
+    A solver that is not installed or fails on the field is skipped (its error is recorded in
+    ``candidates``).
+    """
+    from agri_gym.tour import lower_bound_s, score_tour
+
+    t0 = time.perf_counter()
+    fld = instance.field
+    lower = lower_bound_s(fld)
+    candidates: dict[str, Any] = {}
+    proven: dict[str, bool] = {}
+    values: dict[str, float] = {}
+    if _is_corner_rectangle(fld):
+        values["rectangle"] = (fld.n_targets - 1) * fld.cell_width_m / fld.drone.speed_mps
+        proven["rectangle"] = True
+        candidates["rectangle"] = {"flight_time_s": values["rectangle"]}
+    for name, limit in (("exact", exact_time_limit_s), ("lkh", None)):
+        try:
+            import planners
+
+            result = planners.make(name).plan(fld, seed=seed, time_limit_s=limit)
+        except Exception as exc:  # a missing or failing reference is skipped, not fatal
+            candidates[name] = {"error": f"{type(exc).__name__}: {exc}"}
+            continue
+        score = score_tour(fld, result.tour) if result.tour else None
+        if score is None or not score.valid:
+            candidates[name] = {"error": "no valid tour", "feasible": False}
+            continue
+        values[name] = score.flight_time_s
+        proven[name] = name == "exact" and _proved_optimal(result.info)
+        candidates[name] = {
+            "flight_time_s": score.flight_time_s,
+            "proven": proven[name],
+            "wall_time_s": result.wall_time_s,
+        }
+    if not values:
+        return Reference(
+            instance.name,
+            instance.fingerprint,
+            lower,
+            "mst-bound",
+            False,
+            lower,
+            candidates,
+            time.perf_counter() - t0,
+        )
+    best = min(values.values())
+    tied = [n for n in _REFERENCE_ORDER if n in values and math.isclose(values[n], best)]
+    is_proven = any(proven[n] for n in tied) or math.isclose(best, lower, rel_tol=1e-9)
+    chosen = next((n for n in tied if proven[n]), tied[0])
+    return Reference(
+        instance.name,
+        instance.fingerprint,
+        best,
+        chosen,
+        is_proven,
+        lower,
+        candidates,
+        time.perf_counter() - t0,
+    )
