@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -168,6 +169,26 @@ def build_parser() -> argparse.ArgumentParser:
         help="Ray cluster address for --executor ray (default: a local Ray)",
     )
     bench.add_argument(
+        "--motion",
+        type=_csv_list,
+        default=None,
+        help="motion model(s) the fields are flown and scored under: paper (default: distance "
+        "/ speed) or stop-and-turn, or both as 'paper,stop-and-turn' (each instance under each)",
+    )
+    bench.add_argument(
+        "--time-limit",
+        type=_positive_float,
+        default=None,
+        help="plan(time_limit_s=...) for every planner (default: each planner's own)",
+    )
+    bench.add_argument(
+        "--reference-time-limit",
+        type=_positive_float,
+        default=30.0,
+        help="seconds fast-tsp and lkh each get for the reference of an instance of more than "
+        "150 targets (default 30)",
+    )
+    bench.add_argument(
         "--exact-time-limit",
         type=_positive_float,
         default=60.0,
@@ -256,9 +277,13 @@ def _bench(args: argparse.Namespace) -> int:
                 spec.build()
             except TypeError as exc:
                 raise ValueError(f"--set for {spec.label}: {exc}") from None
+    specs = bench.with_time_limit(specs, args.time_limit)
     instances = bench.resolve_instances(args.instances, quick=quick)
+    if args.motion:
+        instances = bench.with_motion(instances, args.motion)
     seeds = args.seeds or (bench.QUICK_SEEDS if quick else bench.DEFAULT_SEEDS)
-    run_name = args.run_name or ("quick" if quick else "paper")
+    default_name = "scale" if args.instances == ["scale"] else "paper"
+    run_name = args.run_name or ("quick" if quick else default_name)
     config = bench.BenchConfig(
         run_name=run_name,
         results_dir=args.results,
@@ -270,6 +295,7 @@ def _bench(args: argparse.Namespace) -> int:
         address=args.address,
         progress=not args.no_progress,
         exact_time_limit_s=args.exact_time_limit,
+        reference_time_limit_s=args.reference_time_limit,
     )
     out = sys.stdout
     if args.figures_only:
@@ -285,7 +311,12 @@ def _bench(args: argparse.Namespace) -> int:
     )
     for s in specs:
         print(f"  {s.label:<20} [{s.setting}] {s.note}", file=out)
-    print(f"instances: {', '.join(i.name for i in instances)}", file=out)
+    motions = list(dict.fromkeys(i.motion for i in instances))
+    print(
+        f"instances: {', '.join(dict.fromkeys(i.name for i in instances))} "
+        f"(motion: {', '.join(motions)})",
+        file=out,
+    )
     print(
         f"seeds: {', '.join(map(str, seeds))}; executor {args.executor}, {args.workers} worker(s) "
         f"on {os.cpu_count()} CPU cores",
@@ -324,8 +355,8 @@ def _bench(args: argparse.Namespace) -> int:
     )
     written = figures.write_outputs(config.run_dir)
     table = (config.run_dir / "table.md").read_text()
-    # the summary table only: the per-instance tables are in table.md
-    summary = table.split("\n\nPlanner settings", 1)[0]
+    # the summary table of each motion model only: the per-instance tables are in table.md
+    summary = re.sub(r"\n\nPlanner settings.*?(?=\n\n\*\*Motion model|\Z)", "", table, flags=re.S)
     print(summary, file=out)
     _report_files(
         [

@@ -255,3 +255,111 @@ def test_a_failing_planner_is_a_row_not_a_crash(tmp_path: Path) -> None:
     assert (again.n_new, again.n_skipped) == (2, 0)
     assert len(bench.read_rows(again.run_dir)) == 2
     assert len(_lines(again.run_dir / "rows.jsonl")) == 4
+
+
+def _png_width(path: Path) -> int:
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(data[16:20], "big")  # IHDR width
+
+
+def test_rows_record_peak_memory_and_motion(done: bench.BenchOutcome) -> None:
+    for row in done.rows:
+        assert row["memory_source"] in bench.MEMORY_SOURCES
+        assert row["motion"] == "paper"
+        # the high-water mark of the call can't be below the resident size it started from
+        assert row["peak_rss_mb"] > 0
+        if row["memory_source"] == "vmhwm":
+            assert row["peak_rss_mb"] >= row["rss_before_mb"] > 0
+    header = _lines(done.run_dir / "rows.csv")[0].split(",")
+    assert {"motion", "peak_rss_mb", "memory_source", "n_targets"} <= set(header)
+
+
+def test_scale_suite_tokens() -> None:
+    insts = bench.scale_instances((4,))
+    assert [i.name for i in insts] == ["rect-4x4", "irregular-4x4"]
+    assert {i.suite for i in insts} == {"scale"}
+    assert insts[0].field.n_targets == 16 and insts[0].field.start == 0
+    assert 0 < insts[1].field.n_targets < 16  # an irregular field has no-fly or free cells
+    assert [i.name for i in bench.resolve_instances(["scale-4"])] == ["rect-4x4", "irregular-4x4"]
+    one = bench.resolve_instances(["irregular-4x4"])
+    assert [i.name for i in one] == ["irregular-4x4"]
+    assert one[0].fingerprint == insts[1].fingerprint  # seeded: the same field every time
+    with pytest.raises(ValueError, match="unknown instance 'rect-4x5'"):
+        bench.resolve_instances(["rect-4x5"])
+
+
+def test_with_motion_changes_the_drone_only() -> None:
+    base = list(_instances())
+    both = bench.with_motion(base, ["paper", "stop-and-turn"])
+    assert [(i.name, i.motion) for i in both] == [
+        ("3x3", "paper"),
+        ("ring-3x3", "paper"),
+        ("3x3", "stop-and-turn"),
+        ("ring-3x3", "stop-and-turn"),
+    ]
+    assert both[0] is base[0]  # already under the paper's model: the very same instance
+    turned = both[2].field
+    assert turned.drone.motion == "stop-and-turn"
+    assert turned.drone.speed_mps == base[0].field.drone.speed_mps
+    assert turned.to_ascii() == base[0].field.to_ascii()
+    assert both[2].fingerprint != both[0].fingerprint
+    with pytest.raises(ValueError, match="unknown motion"):
+        bench.with_motion(base, ["warp"])
+
+
+def test_both_motions_in_one_run_dir_give_side_by_side_figures(tmp_path: Path) -> None:
+    one = bench.run_bench(_config(tmp_path, seeds=(0,)), log=lambda _m: None)
+    both_inst = tuple(bench.with_motion(_instances(), ["paper", "stop-and-turn"]))
+    two = bench.run_bench(
+        _config(tmp_path / "two", seeds=(0,), instances=both_inst), log=lambda _m: None
+    )
+    assert two.n_new == 2 * 2 * 2
+    assert {(r["instance"], r["motion"]) for r in two.rows} == {
+        (i.name, i.motion) for i in both_inst
+    }
+    refs = {(r["instance"], r["motion"]): r for r in two.rows}
+    # the rectangle optimum (n - 1) w / v is the paper model's, not stop-and-turn's
+    assert refs[("3x3", "paper")]["reference"] in ("exact", "rectangle")
+    assert refs[("3x3", "stop-and-turn")]["reference"] != "rectangle"
+    figures.write_outputs(one.run_dir)
+    figures.write_outputs(two.run_dir)
+    for name, *_ in figures.FIGURES:
+        assert _png_width(two.run_dir / name) > 1.5 * _png_width(one.run_dir / name)
+    table = (two.run_dir / "table.md").read_text()
+    assert "**Motion model: paper**" in table and "**Motion model: stop-and-turn**" in table
+
+
+def test_big_instance_reference_is_best_of_fast_tsp_and_lkh() -> None:
+    ring = _instances()[1]
+    ref = bench.compute_reference(ring, exact_max_targets=0, big_time_limit_s=2.0)
+    assert "exact" not in ref.candidates  # above the exact limit: fast-tsp and lkh only
+    assert {"fast-tsp", "lkh"} <= set(ref.candidates)
+    assert ref.reference in ("fast-tsp", "lkh")
+    # 7 side steps around the pylon meet the MST bound: proven, though no solver proved it
+    assert ref.reference_s == pytest.approx(7.0) and ref.proven
+    assert not any(c.get("proven") for c in ref.candidates.values() if "proven" in c)
+
+
+def test_scale_rows_give_the_scale_figure(tmp_path: Path) -> None:
+    insts = tuple(bench.scale_instances((4,)))
+    out = bench.run_bench(_config(tmp_path, seeds=(0,), instances=insts), log=lambda _m: None)
+    assert {r["suite"] for r in out.rows} == {"scale"}
+    assert {r["n_targets"] for r in out.rows} == {i.field.n_targets for i in insts}
+    written = {p.name for p in figures.write_outputs(out.run_dir)}
+    assert written == {figures.SCALE_FIGURE[0], "table.md"}
+    table = (out.run_dir / "table.md").read_text()
+    assert "mean gap, scale" in table and "mean gap, paper" not in table
+    assert "Peak RSS (MB)" in table and f"({figures.SCALE_FIGURE[0]})" in table
+
+
+def test_time_limit_keeps_labels_and_changes_keys() -> None:
+    specs = bench.resolve_specs(["greedy", "lkh"])
+    limited = bench.with_time_limit(specs, 2.5)
+    assert [s.label for s in limited] == ["greedy", "lkh"]
+    assert all(s.time_limit_s == 2.5 and "time limit 2.5 s" in s.note for s in limited)
+    assert bench.with_time_limit(specs, None) == specs
+    inst = _instances()[0]
+    keys = {bench.Task(s, inst, 0).key for s in [*specs, *limited]}
+    assert len(keys) == 4
+    assert bench.estimate_seconds(limited[1], inst.field) <= 2.5

@@ -217,3 +217,36 @@ def test_ctrl_c_keeps_finished_rows_and_rerun_resumes(tmp_path: Path) -> None:
     )
     assert again.returncode == 0, again.stderr
     assert f"0 new rows, {len(kept)} resumed" in again.stdout
+
+
+def test_bench_motion_option_runs_each_instance_under_each_model(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rc, _, err = _run(["bench", "--motion", "warp", "--dry-run"], capsys)
+    assert rc == 2 and "unknown motion" in err and "Traceback" not in err
+    argv = [
+        "bench",
+        "--planners",
+        "greedy",
+        "--instances",
+        "3x3",
+        "--seeds",
+        "0",
+        "--motion",
+        "paper,stop-and-turn",
+        "--time-limit",
+        "2",
+        "--results",
+        str(tmp_path),
+        "--run-name",
+        "m",
+        "--executor",
+        "serial",
+        "--no-progress",
+    ]
+    rc, out, _ = _run(argv, capsys)
+    assert rc == 0 and "motion: paper, stop-and-turn" in out and "2 new rows" in out
+    rows = bench.read_rows(tmp_path / "m")
+    assert sorted(r["motion"] for r in rows) == ["paper", "stop-and-turn"]
+    assert {r["config"]["time_limit_s"] for r in rows} == {2.0}
+    assert "**Motion model: stop-and-turn**" in (tmp_path / "m" / "table.md").read_text()

@@ -27,21 +27,26 @@ slowed by a neighbour; ``--workers 2`` halves the wall time of a run at that cos
 Modules: :mod:`~planners.bench.specs` (the planner line-up, seeds, estimates),
 :mod:`~planners.bench.instances` (the fields), :mod:`~planners.bench.references` (each
 instance's reference), :mod:`~planners.bench.executors` (tasks; serial, process pool, Ray),
-:mod:`~planners.bench.rows` (scoring into rows; the JSONL / CSV files) and
-:mod:`~planners.bench.run` (the runner). Every public name is re-exported here.
+:mod:`~planners.bench.rows` (scoring into rows; the JSONL / CSV files),
+:mod:`~planners.bench.run` (the runner) and :mod:`~planners.bench.table` (the Markdown tables;
+the figures are :mod:`planners.figures`). Every public name is re-exported here.
 """
 
 from __future__ import annotations
 
-from planners.bench.executors import EXECUTORS, Task, execute, make_tasks
+from planners.bench.executors import EXECUTORS, MEMORY_SOURCES, Task, execute, make_tasks
 from planners.bench.instances import (
+    MOTIONS,
     QUICK_IRREGULAR,
+    SCALE_SIZES,
     Instance,
     field_from_token,
     fingerprint,
     resolve_instances,
+    scale_instances,
+    with_motion,
 )
-from planners.bench.references import Reference, compute_reference
+from planners.bench.references import EXACT_MAX_TARGETS, Reference, compute_reference
 from planners.bench.rows import (
     REPO_ROOT,
     ROW_FIELDS,
@@ -67,16 +72,21 @@ from planners.bench.specs import (
     optional_specs,
     override_params,
     resolve_specs,
+    with_time_limit,
 )
 
 __all__ = [
     "DEFAULT_SEEDS",
+    "EXACT_MAX_TARGETS",
     "EXECUTORS",
+    "MEMORY_SOURCES",
+    "MOTIONS",
     "PAPER_SEED",
     "QUICK_IRREGULAR",
     "QUICK_SEEDS",
     "REPO_ROOT",
     "ROW_FIELDS",
+    "SCALE_SIZES",
     "TIMING_FIELDS",
     "BenchConfig",
     "BenchInterrupted",
@@ -105,5 +115,8 @@ __all__ = [
     "resolve_specs",
     "rows_to_csv",
     "run_bench",
+    "scale_instances",
     "versions",
+    "with_motion",
+    "with_time_limit",
 ]

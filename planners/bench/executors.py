@@ -50,6 +50,50 @@ def make_tasks(
 # Per worker process: built planners and the specs already warmed up.
 _PLANNERS: dict[str, Any] = {}
 
+#: How a row's ``peak_rss_mb`` was measured (its ``memory_source``).
+MEMORY_SOURCES: dict[str, str] = {
+    "vmhwm": "VmHWM of the worker process, reset just before plan() (/proc/self/clear_refs)",
+    "ru_maxrss": "ru_maxrss of the worker process: its high-water since it started",
+}
+
+
+def _status_kib(key: str) -> int | None:
+    """A ``/proc/self/status`` value in KiB (``VmRSS``, ``VmHWM``), or None off Linux."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def _reset_peak_rss() -> bool:
+    """Reset this process's RSS high-water mark (Linux >= 4.0); False where that is refused."""
+    try:
+        with open("/proc/self/clear_refs", "w", encoding="ascii") as fh:
+            fh.write("5")  # 5: reset VmHWM only (1-4 would clear page bits, which costs)
+    except OSError:
+        return False
+    return True
+
+
+def _peak_memory(reset: bool, before_kib: int | None) -> dict[str, Any]:
+    """The row's memory fields after a plan() call (MB = 2**20 bytes)."""
+    peak = _status_kib("VmHWM") if reset else None
+    source = "vmhwm"
+    if peak is None:
+        import resource
+
+        peak = int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)  # KiB on Linux
+        source = "ru_maxrss"
+    return {
+        "peak_rss_mb": peak / 1024.0,
+        "rss_before_mb": None if before_kib is None else before_kib / 1024.0,
+        "memory_source": source,
+    }
+
 
 def execute(task: Task) -> dict[str, Any]:
     """Run one task (in a worker); returns the raw outcome, scored later by the parent.
@@ -66,6 +110,9 @@ def execute(task: Task) -> dict[str, Any]:
         "wall_time_s": None,
         "solver_time_s": None,
         "error": "",
+        "peak_rss_mb": None,
+        "rss_before_mb": None,
+        "memory_source": "",
     }
     try:
         planner = _PLANNERS.get(spec.config_json)
@@ -75,7 +122,10 @@ def execute(task: Task) -> dict[str, Any]:
             with contextlib.suppress(Exception):
                 planner.plan(Field.rectangle(3, 3), seed=0, time_limit_s=spec.time_limit_s)
             _PLANNERS[spec.config_json] = planner
+        reset = _reset_peak_rss()
+        before = _status_kib("VmRSS")
         result = planner.plan(task.instance.field, seed=task.seed, time_limit_s=spec.time_limit_s)
+        out.update(_peak_memory(reset, before))
     except Exception as exc:
         out["error"] = f"{type(exc).__name__}: {exc}"
         return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import re
 from collections.abc import Sequence
@@ -12,6 +13,10 @@ from agri_gym.field import Field
 
 #: The two irregular fields of ``--quick`` (obstacles + a non-corner start; a free track).
 QUICK_IRREGULAR: tuple[str, ...] = ("orchard-5x5", "track-5x6")
+#: The side lengths of the ``scale`` suite (a rectangle and an irregular field each).
+SCALE_SIZES: tuple[int, ...] = (20, 50, 100)
+#: The motion models ``--motion`` accepts (:class:`agri_gym.field.DroneSpec`).
+MOTIONS: tuple[str, ...] = ("paper", "stop-and-turn")
 
 
 @dataclass(frozen=True)
@@ -27,11 +32,87 @@ class Instance:
         """A short hash of the field itself (so a renamed or redrawn field is not confused)."""
         return fingerprint(self.field)
 
+    @property
+    def motion(self) -> str:
+        """The motion model the field is scored under (``paper`` or ``stop-and-turn``)."""
+        return str(self.field.drone.motion)
+
+    @property
+    def ref_key(self) -> str:
+        """The key of its reference: the same field under another motion has another one."""
+        return f"{self.name}|{self.fingerprint}"
+
 
 def fingerprint(fld: Field) -> str:
-    """12 hex digits identifying a field's cells, start, cell width and drone speed."""
+    """12 hex digits identifying a field's cells, start, cell width and drone (speed, motion).
+
+    Under the paper's motion the hash is that of the earlier versions (cells, start, width,
+    speed), so the rows of older runs still resume; any other drone adds its whole spec.
+    """
     text = f"{fld.to_ascii()}|{fld.cell_width_m!r}|{fld.drone.speed_mps!r}"
+    if fld.drone.motion != "paper":
+        d = fld.drone
+        text += f"|{d.motion}|{d.accel_mps2!r}|{d.jerk_mps3!r}"
     return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def with_motion(instances: Sequence[Instance], motions: Sequence[str]) -> list[Instance]:
+    """Every instance under each motion model, in that order (same names, other drones).
+
+    The drone keeps its speed, acceleration and jerk; only ``DroneSpec.motion`` changes.
+
+    Raises:
+        ValueError: an unknown motion model.
+    """
+    bad = [m for m in motions if m not in MOTIONS]
+    if bad or not motions:
+        raise ValueError(f"unknown motion {bad or motions!r}: use one of {', '.join(MOTIONS)}")
+    out: list[Instance] = []
+    for motion in dict.fromkeys(motions):
+        for inst in instances:
+            if inst.field.drone.motion == motion:
+                out.append(inst)
+                continue
+            drone = dataclasses.replace(inst.field.drone, motion=motion)
+            out.append(Instance(inst.name, inst.suite, inst.field.with_drone(drone)))
+    return out
+
+
+def scale_instances(sizes: Sequence[int] = SCALE_SIZES) -> list[Instance]:
+    """The ``scale`` suite: ``rect-nxn`` and ``irregular-nxn`` for each ``n`` in ``sizes``.
+
+    The fields are :func:`agri_gym.generators.scale_suite`'s. Until that function exists, the
+    irregular fields come from :func:`agri_gym.generators.random_irregular_field` seeded with
+    ``n`` (same names).
+    """
+    from agri_gym import generators
+
+    suite = getattr(generators, "scale_suite", None)
+    if suite is not None:
+        fields = list(suite(tuple(sizes)))
+    else:
+        import numpy as np
+
+        fields = []
+        for n in sizes:
+            fields.append(Field.rectangle(n, n, name=f"rect-{n}x{n}"))
+            rng = np.random.default_rng(n)
+            fields.append(generators.random_irregular_field(rng, n, n, name=f"irregular-{n}x{n}"))
+    return [Instance(f.name, "scale", f) for f in fields]
+
+
+_SCALE_TOKEN = re.compile(r"^(?:scale-(\d+)|(?:rect|irregular)-(\d+)x\2)$")
+
+
+def _scale_token(token: str) -> list[Instance] | None:
+    """``scale-N`` (both fields of side N) or ``rect-NxN`` / ``irregular-NxN``; else None."""
+    match = _SCALE_TOKEN.match(token)
+    if match is None:
+        return None
+    if match.group(1) is not None:
+        return scale_instances((int(match.group(1)),))
+    found = scale_instances((int(match.group(2)),))
+    return [i for i in found if i.name == token]
 
 
 _SIZE_LIKE = re.compile(r"^\s*\d*\s*[xX]\s*\d*\s*$")
@@ -70,8 +151,9 @@ def field_from_token(token: str) -> Instance:
             raise ValueError(f"field file {token!r}: {exc}") from None
         return Instance(path.stem, "custom", fld)
     raise ValueError(
-        f"unknown instance {token!r}: use 'paper', 'irregular', a size like '6x6', an irregular "
-        f"suite name ({', '.join(suite)}) or the path of an ASCII field file"
+        f"unknown instance {token!r}: use 'paper', 'irregular', 'scale', a size like '6x6', "
+        f"'scale-20', 'rect-50x50', 'irregular-100x100', an irregular suite name "
+        f"({', '.join(suite)}) or the path of an ASCII field file"
     )
 
 
@@ -85,7 +167,8 @@ def resolve_instances(tokens: Sequence[str] | None, *, quick: bool = False) -> l
     """Instances for ``--instances``: ``paper``, ``irregular``, sizes, suite names or files.
 
     The default is every paper rectangle and the whole irregular suite (``--quick``: the paper
-    rectangles and two irregular fields).
+    rectangles and two irregular fields). ``scale`` is the scale suite (20x20 .. 100x100),
+    ``scale-N`` its two fields of side N, ``rect-NxN`` / ``irregular-NxN`` one of them.
     """
     from agri_gym.generators import irregular_suite, paper_instances
 
@@ -98,8 +181,10 @@ def resolve_instances(tokens: Sequence[str] | None, *, quick: bool = False) -> l
             found = [Instance(f.name, "paper", f) for f in paper_instances()]
         elif token == "irregular":
             found = [Instance(f.name, "irregular", f) for f in irregular_suite()]
+        elif token == "scale":
+            found = scale_instances()
         else:
-            found = [field_from_token(token)]
+            found = _scale_token(token) or [field_from_token(token)]
         for inst in found:
             same = next((o for o in out if o.name == inst.name), None)
             if same is None:

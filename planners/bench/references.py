@@ -24,6 +24,7 @@ class Reference:
     lower_bound_s: float
     candidates: Mapping[str, Any] = field(default_factory=dict)
     time_s: float = 0.0
+    motion: str = "paper"
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict (the references.jsonl line)."""
@@ -36,6 +37,7 @@ class Reference:
             "lower_bound_s": self.lower_bound_s,
             "candidates": dict(self.candidates),
             "time_s": self.time_s,
+            "motion": self.motion,
         }
 
     @classmethod
@@ -50,6 +52,7 @@ class Reference:
             lower_bound_s=float(data["lower_bound_s"]),
             candidates=dict(data.get("candidates", {})),
             time_s=float(data.get("time_s", 0.0)),
+            motion=str(data.get("motion", "paper")),
         )
 
 
@@ -69,30 +72,54 @@ def _proved_optimal(info: Mapping[str, Any]) -> bool:
 
 
 # Reference solvers in order of preference when they tie.
-_REFERENCE_ORDER = ("exact", "rectangle", "lkh")
+_REFERENCE_ORDER = ("exact", "rectangle", "fast-tsp", "lkh")
+#: Up to this many targets the reference runs ``exact`` and ``lkh``; above, the best of
+#: ``fast-tsp`` and ``lkh`` (both within ``big_time_limit_s``): exact search is hopeless there.
+EXACT_MAX_TARGETS = 150
+
+
+def _solvers(
+    fld: Field, exact_time_limit_s: float, big_time_limit_s: float, exact_max_targets: int
+) -> tuple[tuple[str, float | None], ...]:
+    if fld.n_targets <= exact_max_targets:
+        return (("exact", exact_time_limit_s), ("lkh", None))
+    return (("fast-tsp", big_time_limit_s), ("lkh", big_time_limit_s))
 
 
 def compute_reference(
-    instance: Instance, *, exact_time_limit_s: float = 60.0, seed: int = 0
+    instance: Instance,
+    *,
+    exact_time_limit_s: float = 60.0,
+    seed: int = 0,
+    big_time_limit_s: float = 30.0,
+    exact_max_targets: int = EXACT_MAX_TARGETS,
 ) -> Reference:
-    """The instance's reference tour time: the best of exact, the rectangle optimum and LKH.
+    """The instance's reference tour time: the best of its reference solvers.
 
-    A solver that is not installed or fails on the field is skipped (its error is recorded in
-    ``candidates``).
+    Up to ``exact_max_targets`` targets: exact, the rectangle optimum and LKH; above: the best of
+    ``planners.make("fast-tsp")`` and ``planners.make("lkh")`` (and the rectangle optimum).
+    Whatever gave it, a reference that meets the MST lower bound (1e-9 relative) is proven. A
+    solver that is not installed, not registered or fails on the field is skipped (its error is
+    recorded in ``candidates``).
+
+    The rectangle optimum ``(n - 1) w / v`` holds only under the paper's motion; under any
+    other, ``exact``'s proof counts only when its ``info["motion"]`` says it optimised the
+    field's model (until then it is a best-known tour like the others).
     """
     from agri_gym.tour import lower_bound_s, score_tour
 
     t0 = time.perf_counter()
     fld = instance.field
+    motion = str(fld.drone.motion)
     lower = lower_bound_s(fld)
     candidates: dict[str, Any] = {}
     proven: dict[str, bool] = {}
     values: dict[str, float] = {}
-    if _is_corner_rectangle(fld):
+    if motion == "paper" and _is_corner_rectangle(fld):
         values["rectangle"] = (fld.n_targets - 1) * fld.cell_width_m / fld.drone.speed_mps
         proven["rectangle"] = True
         candidates["rectangle"] = {"flight_time_s": values["rectangle"]}
-    for name, limit in (("exact", exact_time_limit_s), ("lkh", None)):
+    for name, limit in _solvers(fld, exact_time_limit_s, big_time_limit_s, exact_max_targets):
         try:
             import planners
 
@@ -105,12 +132,15 @@ def compute_reference(
             candidates[name] = {"error": "no valid tour", "feasible": False}
             continue
         values[name] = score.flight_time_s
-        proven[name] = name == "exact" and _proved_optimal(result.info)
+        same_model = motion == "paper" or result.info.get("motion") == motion
+        proven[name] = name == "exact" and same_model and _proved_optimal(result.info)
         candidates[name] = {
             "flight_time_s": score.flight_time_s,
             "proven": proven[name],
             "wall_time_s": result.wall_time_s,
+            "time_limit_s": limit,
         }
+    elapsed = time.perf_counter() - t0
     if not values:
         return Reference(
             instance.name,
@@ -120,7 +150,8 @@ def compute_reference(
             False,
             lower,
             candidates,
-            time.perf_counter() - t0,
+            elapsed,
+            motion,
         )
     best = min(values.values())
     tied = [n for n in _REFERENCE_ORDER if n in values and math.isclose(values[n], best)]
@@ -134,5 +165,6 @@ def compute_reference(
         is_proven,
         lower,
         candidates,
-        time.perf_counter() - t0,
+        elapsed,
+        motion,
     )

@@ -21,7 +21,13 @@ if TYPE_CHECKING:
 
 #: Row fields that legitimately differ between two runs of the same task (a planner's own
 #: ``info`` may hold timings too, e.g. the QUBO build time).
-TIMING_FIELDS: tuple[str, ...] = ("wall_time_s", "solver_time_s", "timestamp")
+TIMING_FIELDS: tuple[str, ...] = (
+    "wall_time_s",
+    "solver_time_s",
+    "peak_rss_mb",
+    "rss_before_mb",
+    "timestamp",
+)
 
 ROW_FIELDS: tuple[str, ...] = (
     "key",
@@ -34,6 +40,7 @@ ROW_FIELDS: tuple[str, ...] = (
     "params",
     "instance",
     "suite",
+    "motion",
     "rows",
     "cols",
     "n_targets",
@@ -48,6 +55,9 @@ ROW_FIELDS: tuple[str, ...] = (
     "lower_bound_s",
     "wall_time_s",
     "solver_time_s",
+    "peak_rss_mb",
+    "rss_before_mb",
+    "memory_source",
     "problems",
     "error",
     "tour",
@@ -142,6 +152,7 @@ def make_row(
         "params": outcome.get("params", {}),
         "instance": task.instance.name,
         "suite": task.instance.suite,
+        "motion": task.instance.motion,
         "rows": fld.rows,
         "cols": fld.cols,
         "n_targets": fld.n_targets,
@@ -156,6 +167,9 @@ def make_row(
         "lower_bound_s": reference.lower_bound_s,
         "wall_time_s": outcome.get("wall_time_s"),
         "solver_time_s": outcome.get("solver_time_s"),
+        "peak_rss_mb": outcome.get("peak_rss_mb"),
+        "rss_before_mb": outcome.get("rss_before_mb"),
+        "memory_source": outcome.get("memory_source", ""),
         "problems": problems,
         "error": outcome.get("error", ""),
         "tour": tour,

@@ -13,7 +13,7 @@ from typing import Any
 
 from planners.bench.executors import EXECUTORS, _iter_process, _iter_ray, _iter_serial, make_tasks
 from planners.bench.instances import Instance
-from planners.bench.references import Reference, compute_reference
+from planners.bench.references import EXACT_MAX_TARGETS, Reference, compute_reference
 from planners.bench.rows import (
     _JsonlLog,
     atomic_write_text,
@@ -41,6 +41,8 @@ class BenchConfig:
     address: str | None = None
     progress: bool = True
     exact_time_limit_s: float = 60.0
+    reference_time_limit_s: float = 30.0
+    exact_max_targets: int = EXACT_MAX_TARGETS
 
     def __post_init__(self) -> None:
         if self.executor not in EXECUTORS:
@@ -58,9 +60,9 @@ class BenchConfig:
         labels = [s.label for s in self.specs]
         if len(set(labels)) != len(labels):
             raise ValueError(f"planner labels must be unique, got {labels}")
-        names = [i.name for i in self.instances]
+        names = [(i.name, i.motion) for i in self.instances]
         if len(set(names)) != len(names):
-            raise ValueError(f"instance names must be unique, got {names}")
+            raise ValueError(f"instance names must be unique per motion, got {names}")
         if (
             not self.run_name
             or any(c in self.run_name for c in "/\\\0")
@@ -95,15 +97,17 @@ class BenchInterrupted(Exception):
 
 
 def _load_references(log: _JsonlLog, instances: Sequence[Instance]) -> dict[str, Reference]:
-    wanted = {(i.name, i.fingerprint) for i in instances}
+    """The cached references of these instances, by :attr:`Instance.ref_key`."""
+    wanted = {i.ref_key for i in instances}
     out: dict[str, Reference] = {}
     for rec in log.records:
         try:
             ref = Reference.from_json(rec)
         except (KeyError, TypeError, ValueError):
             continue
-        if (ref.instance, ref.fingerprint) in wanted:
-            out[ref.instance] = ref
+        key = f"{ref.instance}|{ref.fingerprint}"
+        if key in wanted:
+            out[key] = ref
     return out
 
 
@@ -131,22 +135,31 @@ def run_bench(config: BenchConfig, *, log: Callable[[str], None] | None = None) 
         say(f"resuming: {skipped} of {len(tasks)} rows already in {rows_log.path}")
 
     references = _load_references(refs_log, config.instances)
-    needed = [i for i in config.instances if i.name not in references]
+    needed = [i for i in config.instances if i.ref_key not in references]
     if needed and todo:
         say(f"computing references for {len(needed)} instance(s) (cached in references.jsonl)")
         for inst in needed:
+            where = f"{inst.name}" + ("" if inst.motion == "paper" else f" [{inst.motion}]")
             try:
-                ref = compute_reference(inst, exact_time_limit_s=config.exact_time_limit_s)
+                ref = compute_reference(
+                    inst,
+                    exact_time_limit_s=config.exact_time_limit_s,
+                    big_time_limit_s=config.reference_time_limit_s,
+                    exact_max_targets=config.exact_max_targets,
+                )
             except KeyboardInterrupt:
                 raise BenchInterrupted(run_dir, len(latest_rows(rows_log.records))) from None
             refs_log.append(ref.to_json())
-            references[inst.name] = ref
+            references[inst.ref_key] = ref
             proof = (
                 "proven"
                 if ref.proven
                 else ("lower bound only" if ref.reference == "mst-bound" else "best known")
             )
-            say(f"  {inst.name}: {ref.reference_s:.3f} s ({ref.reference}, {proof})")
+            say(
+                f"  {where} ({inst.field.n_targets} targets): {ref.reference_s:.3f} s "
+                f"({ref.reference}, {proof}; {ref.time_s:.1f} s)"
+            )
 
     versions_now = versions()
     rev = git_revision()
@@ -165,7 +178,7 @@ def run_bench(config: BenchConfig, *, log: Callable[[str], None] | None = None) 
                 row = make_row(
                     task,
                     outcome,
-                    references[task.instance.name],
+                    references[task.instance.ref_key],
                     run=config.run_name,
                     versions=versions_now,
                     git_rev=rev,
@@ -173,6 +186,7 @@ def run_bench(config: BenchConfig, *, log: Callable[[str], None] | None = None) 
                 rows_log.append(row)
                 new += 1
                 bar.update(1)
+                bar.set_postfix_str(_row_line(row), refresh=False)
                 error = outcome.get("error")
                 if error and (task.spec.label, error) not in errors_seen:
                     errors_seen.add((task.spec.label, error))
@@ -207,6 +221,7 @@ def run_bench(config: BenchConfig, *, log: Callable[[str], None] | None = None) 
             {
                 "name": i.name,
                 "suite": i.suite,
+                "motion": i.motion,
                 "fingerprint": i.fingerprint,
                 "field": i.field.to_ascii(),
             }
@@ -226,6 +241,9 @@ class _NoBar:
     def update(self, n: int) -> None:
         pass
 
+    def set_postfix_str(self, text: str, refresh: bool = True) -> None:
+        pass
+
     def write(self, msg: str) -> None:
         print(msg, file=sys.stderr)
 
@@ -233,11 +251,41 @@ class _NoBar:
         pass
 
 
+class _LineBar(_NoBar):
+    """Progress for a log file (stderr not a terminal): one line per finished row."""
+
+    def __init__(self, total: int) -> None:
+        self.total = total
+        self.done = 0
+        self.t0 = time.perf_counter()
+
+    def update(self, n: int) -> None:
+        self.done += n
+
+    def set_postfix_str(self, text: str, refresh: bool = True) -> None:
+        elapsed = time.perf_counter() - self.t0
+        print(f"[{self.done}/{self.total} {elapsed:.0f} s] {text}", file=sys.stderr, flush=True)
+
+
+def _row_line(row: Mapping[str, Any]) -> str:
+    gap = row.get("gap_pct")
+    wall = row.get("wall_time_s")
+    peak = row.get("peak_rss_mb")
+    return (
+        f"{row['planner']} on {row['instance']} seed {row['seed']}: "
+        + (f"{gap:+.2f}%" if isinstance(gap, (int, float)) else "no valid tour")
+        + (f" in {wall:.2f} s" if isinstance(wall, (int, float)) else "")
+        + (f", {peak:.0f} MB" if isinstance(peak, (int, float)) else "")
+    )
+
+
 def _progress(total: int, enabled: bool) -> Any:
     if not enabled:
         return _NoBar()
+    if not sys.stderr.isatty():
+        return _LineBar(total)
     try:
         from tqdm import tqdm
     except ImportError:
-        return _NoBar()
+        return _LineBar(total)
     return tqdm(total=total, unit="run", desc="bench", file=sys.stderr, dynamic_ncols=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Mapping, Sequence
@@ -147,13 +148,19 @@ def optional_specs() -> list[PlannerSpec]:
     """Specs that are only run when asked for by label (too slow for the default line-up)."""
     return [
         PlannerSpec.of(
+            "fast-tsp",
+            "fast-tsp",
+            setting="reference",
+            note="fast-tsp (local search on integer costs); a reference of the scale suite",
+        ),
+        PlannerSpec.of(
             "ga-pygad",
             "ga",
             {"operators": "pygad"},
             setting="paper",
             note="plain pygad as the paper (its crossover/mutation + duplicate repair); "
             "about 9 s per generation on 6x6 here, so 1000 generations take hours",
-        )
+        ),
     ]
 
 
@@ -227,6 +234,22 @@ def override_params(
     return out
 
 
+def with_time_limit(specs: Sequence[PlannerSpec], seconds: float | None) -> list[PlannerSpec]:
+    """The specs with ``plan(time_limit_s=seconds)`` (``--time-limit``); None leaves them.
+
+    The label stays (a figure's line is still "lkh"); the limit is in the row's config, so a
+    rerun with another limit is another row, and the note says it.
+    """
+    if seconds is None:
+        return list(specs)
+    return [
+        dataclasses.replace(
+            s, time_limit_s=float(seconds), note=f"{s.note}; time limit {seconds:g} s".lstrip("; ")
+        )
+        for s in specs
+    ]
+
+
 def estimate_seconds(spec: PlannerSpec, fld: Field) -> float:
     """A rough wall-time estimate of one run on this 2-core machine (for the start banner).
 
@@ -251,4 +274,9 @@ def estimate_seconds(spec: PlannerSpec, fld: Field) -> float:
         return 0.005 * n + 1e-4 * n**2
     if spec.name == "rl":
         return 0.05 + 0.002 * n
+    if spec.name in ("lkh", "fast-tsp"):
+        limit = spec.time_limit_s or float(params.get("time_limit_s", 10.0))
+        return min(limit, 0.005 + 1e-3 * n + 1e-6 * n**2)
+    if spec.time_limit_s is not None:
+        return min(spec.time_limit_s, 0.005 + 1e-3 * n)
     return 0.005 + 1e-3 * n
