@@ -363,3 +363,17 @@ def test_time_limit_keeps_labels_and_changes_keys() -> None:
     keys = {bench.Task(s, inst, 0).key for s in [*specs, *limited]}
     assert len(keys) == 4
     assert bench.estimate_seconds(limited[1], inst.field) <= 2.5
+
+
+def test_a_task_carries_the_bare_field_not_the_parents_caches() -> None:
+    import pickle
+
+    from agri_gym import travel_time_matrix
+
+    inst = bench.scale_instances((12,))[1]
+    bare = len(pickle.dumps(inst))
+    travel_time_matrix(inst.field)  # fills the field's caches (a dense matrix) in this process
+    bench.compute_reference(inst, exact_time_limit_s=2.0)
+    assert len(pickle.dumps(inst)) == bare
+    back = pickle.loads(pickle.dumps(bench.Task(PlannerSpec.of("greedy", "greedy"), inst, 0)))
+    assert back.instance.fingerprint == inst.fingerprint and back.key.endswith("|0")

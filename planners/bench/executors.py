@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from agri_gym.field import Field
-from planners.bench.instances import Instance
+from planners.bench.instances import Instance, fresh_field
 from planners.bench.rows import REPO_ROOT, _json_safe
 from planners.bench.specs import PlannerSpec
 
@@ -95,6 +95,18 @@ def _peak_memory(reset: bool, before_kib: int | None) -> dict[str, Any]:
     }
 
 
+_WARM_UP_FIELDS = ("S..\n...\n...\n", "S..\n.#.\n...\n")  # a rectangle; a pylon to fly around
+
+
+def _warm_up(planner: Any, time_limit_s: float | None) -> None:
+    """Untimed warm-up (imports, numba JIT of planner and geometry, weights) on 3x3 fields."""
+    limit = None if time_limit_s is None else min(time_limit_s, 1.0)
+    for art in _WARM_UP_FIELDS:
+        # the timed run reports any real problem
+        with contextlib.suppress(Exception):
+            planner.plan(Field.from_ascii(art), seed=0, time_limit_s=limit)
+
+
 def execute(task: Task) -> dict[str, Any]:
     """Run one task (in a worker); returns the raw outcome, scored later by the parent.
 
@@ -118,13 +130,14 @@ def execute(task: Task) -> dict[str, Any]:
         planner = _PLANNERS.get(spec.config_json)
         if planner is None:
             planner = spec.build()
-            # untimed warm-up (imports, JIT, weights); the timed run reports any real problem
-            with contextlib.suppress(Exception):
-                planner.plan(Field.rectangle(3, 3), seed=0, time_limit_s=spec.time_limit_s)
+            _warm_up(planner, spec.time_limit_s)
             _PLANNERS[spec.config_json] = planner
+        # every run plans on a field of its own: its geometry and travel times are part of
+        # the planner's time and memory, whatever ran before in this process
+        fld = fresh_field(task.instance.field)
         reset = _reset_peak_rss()
         before = _status_kib("VmRSS")
-        result = planner.plan(task.instance.field, seed=task.seed, time_limit_s=spec.time_limit_s)
+        result = planner.plan(fld, seed=task.seed, time_limit_s=spec.time_limit_s)
         out.update(_peak_memory(reset, before))
     except Exception as exc:
         out["error"] = f"{type(exc).__name__}: {exc}"

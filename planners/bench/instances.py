@@ -8,6 +8,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from agri_gym.field import Field
 
@@ -32,6 +33,11 @@ class Instance:
         """A short hash of the field itself (so a renamed or redrawn field is not confused)."""
         return fingerprint(self.field)
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # A field caches what it computes (geometry, the dense distance matrix: 0.5 GB at
+        # 100x100); a task sent to a worker carries the bare field, never the parent's caches.
+        return (Instance, (self.name, self.suite, fresh_field(self.field)))
+
     @property
     def motion(self) -> str:
         """The motion model the field is scored under (``paper`` or ``stop-and-turn``)."""
@@ -41,6 +47,11 @@ class Instance:
     def ref_key(self) -> str:
         """The key of its reference: the same field under another motion has another one."""
         return f"{self.name}|{self.fingerprint}"
+
+
+def fresh_field(fld: Field) -> Field:
+    """The same field as a new object, without any of the caches ``fld`` has filled."""
+    return fld.with_drone(fld.drone)
 
 
 def fingerprint(fld: Field) -> str:

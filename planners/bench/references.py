@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from agri_gym.field import CellKind, Field
-from planners.bench.instances import Instance
+from planners.bench.instances import Instance, fresh_field
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,8 @@ def compute_reference(
     from agri_gym.tour import lower_bound_s, score_tour
 
     t0 = time.perf_counter()
-    fld = instance.field
+    # a copy: its caches (the dense matrix the solvers share) go when the reference is done
+    fld = fresh_field(instance.field)
     motion = str(fld.drone.motion)
     lower = lower_bound_s(fld)
     candidates: dict[str, Any] = {}
