@@ -339,6 +339,10 @@ def test_big_instance_reference_is_best_of_fast_tsp_and_lkh() -> None:
     # 7 side steps around the pylon meet the MST bound: proven, though no solver proved it
     assert ref.reference_s == pytest.approx(7.0) and ref.proven
     assert not any(c.get("proven") for c in ref.candidates.values() if "proven" in c)
+    rect = Instance("4x5", "scale", Field.rectangle(4, 5, name="4x5"))
+    ref = bench.compute_reference(rect, exact_max_targets=0, big_time_limit_s=2.0)
+    assert (ref.reference, ref.reference_s, ref.proven) == ("rectangle", 19.0, True)
+    assert all("skipped" in ref.candidates[n] for n in ("fast-tsp", "lkh"))
 
 
 def test_scale_rows_give_the_scale_figure(tmp_path: Path) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -155,6 +155,18 @@ def execute(task: Task) -> dict[str, Any]:
 
 
 def _iter_process(tasks: Sequence[Task], workers: int) -> Iterator[tuple[Task, dict[str, Any]]]:
+    yield from iter_spawned(execute, tasks, workers)
+
+
+def iter_spawned(
+    fn: Callable[[Any], Any], items: Sequence[Any], workers: int = 1
+) -> Generator[tuple[Any, Any], None, None]:
+    """``(item, fn(item))`` from a pool of spawned processes, as each finishes.
+
+    With one worker the items run one at a time, in order. Ctrl-C (or an error) terminates
+    the workers at once: a native solver deep in C never sees Python's KeyboardInterrupt,
+    so only killing its process stops it.
+    """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -166,7 +178,7 @@ def _iter_process(tasks: Sequence[Task], workers: int) -> Iterator[tuple[Task, d
     )
     finished = False
     try:
-        futures = {pool.submit(execute, t): t for t in tasks}
+        futures = {pool.submit(fn, item): item for item in items}
         for fut in as_completed(futures):
             yield futures[fut], fut.result()
         finished = True

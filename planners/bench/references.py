@@ -97,7 +97,8 @@ def compute_reference(
     """The instance's reference tour time: the best of its reference solvers.
 
     Up to ``exact_max_targets`` targets: exact, the rectangle optimum and LKH; above: the best of
-    ``planners.make("fast-tsp")`` and ``planners.make("lkh")`` (and the rectangle optimum).
+    ``planners.make("fast-tsp")`` and ``planners.make("lkh")``, which a big rectangle flown from a
+    corner skips (its optimum is known).
     Whatever gave it, a reference that meets the MST lower bound (1e-9 relative) is proven. A
     solver that is not installed, not registered or fails on the field is skipped (its error is
     recorded in ``candidates``).
@@ -121,6 +122,10 @@ def compute_reference(
         proven["rectangle"] = True
         candidates["rectangle"] = {"flight_time_s": values["rectangle"]}
     for name, limit in _solvers(fld, exact_time_limit_s, big_time_limit_s, exact_max_targets):
+        if proven and fld.n_targets > exact_max_targets:
+            # a big rectangle's optimum is already proven: its solvers would only burn time
+            candidates[name] = {"skipped": "the rectangle optimum is proven"}
+            continue
         try:
             import planners
 

@@ -5,13 +5,20 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from planners.bench.executors import EXECUTORS, _iter_process, _iter_ray, _iter_serial, make_tasks
+from planners.bench.executors import (
+    EXECUTORS,
+    _iter_process,
+    _iter_ray,
+    _iter_serial,
+    iter_spawned,
+    make_tasks,
+)
 from planners.bench.instances import Instance
 from planners.bench.references import EXACT_MAX_TARGETS, Reference, compute_reference
 from planners.bench.rows import (
@@ -111,6 +118,37 @@ def _load_references(log: _JsonlLog, instances: Sequence[Instance]) -> dict[str,
     return out
 
 
+def _reference_of(job: tuple[Instance, dict[str, Any]]) -> Reference:
+    inst, kwargs = job
+    return compute_reference(inst, **kwargs)
+
+
+def _references(
+    instances: Sequence[Instance], config: BenchConfig
+) -> Iterator[tuple[Instance, Reference]]:
+    """Each instance's reference, in order: in a spawned process unless the run is serial.
+
+    In a process of their own, Ctrl-C stops the reference solvers at once (LKH and fast-tsp
+    run in C and would finish their time limit first), and their dense travel-time matrices
+    are not left behind in the parent.
+    """
+    kwargs: dict[str, Any] = {
+        "exact_time_limit_s": config.exact_time_limit_s,
+        "big_time_limit_s": config.reference_time_limit_s,
+        "exact_max_targets": config.exact_max_targets,
+    }
+    if config.executor == "serial":
+        for inst in instances:
+            yield inst, compute_reference(inst, **kwargs)
+        return
+    spawned = iter_spawned(_reference_of, [(i, kwargs) for i in instances])
+    try:
+        for (inst, _kw), ref in spawned:
+            yield inst, ref
+    finally:
+        spawned.close()  # Ctrl-C here: terminate the reference's process now
+
+
 def run_bench(config: BenchConfig, *, log: Callable[[str], None] | None = None) -> BenchOutcome:
     """Run every task not already in the results file, appending each row as it finishes.
 
@@ -138,28 +176,27 @@ def run_bench(config: BenchConfig, *, log: Callable[[str], None] | None = None) 
     needed = [i for i in config.instances if i.ref_key not in references]
     if needed and todo:
         say(f"computing references for {len(needed)} instance(s) (cached in references.jsonl)")
-        for inst in needed:
-            where = f"{inst.name}" + ("" if inst.motion == "paper" else f" [{inst.motion}]")
-            try:
-                ref = compute_reference(
-                    inst,
-                    exact_time_limit_s=config.exact_time_limit_s,
-                    big_time_limit_s=config.reference_time_limit_s,
-                    exact_max_targets=config.exact_max_targets,
+        refs = _references(needed, config)
+        try:
+            for inst, ref in refs:
+                where = f"{inst.name}" + ("" if inst.motion == "paper" else f" [{inst.motion}]")
+                refs_log.append(ref.to_json())
+                references[inst.ref_key] = ref
+                proof = (
+                    "proven"
+                    if ref.proven
+                    else ("lower bound only" if ref.reference == "mst-bound" else "best known")
                 )
-            except KeyboardInterrupt:
-                raise BenchInterrupted(run_dir, len(latest_rows(rows_log.records))) from None
-            refs_log.append(ref.to_json())
-            references[inst.ref_key] = ref
-            proof = (
-                "proven"
-                if ref.proven
-                else ("lower bound only" if ref.reference == "mst-bound" else "best known")
-            )
-            say(
-                f"  {where} ({inst.field.n_targets} targets): {ref.reference_s:.3f} s "
-                f"({ref.reference}, {proof}; {ref.time_s:.1f} s)"
-            )
+                say(
+                    f"  {where} ({inst.field.n_targets} targets): {ref.reference_s:.3f} s "
+                    f"({ref.reference}, {proof}; {ref.time_s:.1f} s)"
+                )
+        except KeyboardInterrupt:
+            raise BenchInterrupted(run_dir, len(latest_rows(rows_log.records))) from None
+        finally:
+            close = getattr(refs, "close", None)
+            if close is not None:
+                close()
 
     versions_now = versions()
     rev = git_revision()

@@ -67,6 +67,7 @@ class Cell:
     solver_mean: float | None
     wall_mean: float | None
     peak_mb_mean: float | None = None
+    added_mb_mean: float | None = None
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
@@ -93,6 +94,11 @@ def _cell(rows: Sequence[Mapping[str, Any]]) -> Cell:
     solver = nums(rows, "solver_time_s")
     wall = nums(rows, "wall_time_s")
     peak = nums(rows, "peak_rss_mb")
+    added = [
+        float(r["peak_rss_mb"]) - float(r["rss_before_mb"])
+        for r in rows
+        if nums([r], "peak_rss_mb") and nums([r], "rss_before_mb")
+    ]
     return Cell(
         n_runs=len(rows),
         n_valid=len(valid),
@@ -105,6 +111,7 @@ def _cell(rows: Sequence[Mapping[str, Any]]) -> Cell:
         solver_mean=statistics.fmean(solver) if solver else None,
         wall_mean=statistics.fmean(wall) if wall else None,
         peak_mb_mean=statistics.fmean(peak) if peak else None,
+        added_mb_mean=statistics.fmean(added) if added else None,
     )
 
 
@@ -306,7 +313,8 @@ def _motion_tables(rows: Sequence[Mapping[str, Any]]) -> list[str]:
         if suite == "scale" and has_peak:
             lines += [
                 "",
-                f"Peak RSS (MB) of the worker during plan() on the {heading}: mean over seeds",
+                f"Peak RSS (MB) of the worker during plan() on the {heading} (in brackets: "
+                "what the call added to the worker's resident size): mean over seeds",
                 "",
                 "| field | targets | " + " | ".join(suite_labels) + " |",
                 "|---|---|" + "---|" * len(suite_labels),
@@ -333,7 +341,9 @@ def _motion_tables(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 def _peak_cell(cell: Cell | None) -> str:
     if cell is None or cell.peak_mb_mean is None:
         return ""
-    return f"{cell.peak_mb_mean:.0f}"
+    if cell.added_mb_mean is None:
+        return f"{cell.peak_mb_mean:.0f}"
+    return f"{cell.peak_mb_mean:.0f} (+{cell.added_mb_mean:.0f})"
 
 
 def _compact(params: Any) -> str:
