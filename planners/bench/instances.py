@@ -1,0 +1,207 @@
+"""Benchmark instances: the suites, sizes, named fields and ASCII files ``--instances`` takes."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from agri_gym.field import Field
+
+#: The two irregular fields of ``--quick`` (obstacles + a non-corner start; a free track).
+QUICK_IRREGULAR: tuple[str, ...] = ("orchard-5x5", "track-5x6")
+#: The side lengths of the ``scale`` suite (a rectangle and an irregular field each).
+SCALE_SIZES: tuple[int, ...] = (20, 50, 100)
+#: The motion models ``--motion`` accepts (:class:`agri_gym.field.DroneSpec`).
+MOTIONS: tuple[str, ...] = ("paper", "stop-and-turn")
+
+
+@dataclass(frozen=True)
+class Instance:
+    """A benchmark field and the suite it belongs to (``paper``, ``irregular`` or ``custom``)."""
+
+    name: str
+    suite: str
+    field: Field
+
+    @property
+    def fingerprint(self) -> str:
+        """A short hash of the field itself (so a renamed or redrawn field is not confused)."""
+        return fingerprint(self.field)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # A field caches what it computes (geometry, the dense distance matrix: 0.5 GB at
+        # 100x100); a task sent to a worker carries the bare field, never the parent's caches.
+        return (Instance, (self.name, self.suite, fresh_field(self.field)))
+
+    @property
+    def motion(self) -> str:
+        """The motion model the field is scored under (``paper`` or ``stop-and-turn``)."""
+        return str(self.field.drone.motion)
+
+    @property
+    def ref_key(self) -> str:
+        """The key of its reference: the same field under another motion has another one."""
+        return f"{self.name}|{self.fingerprint}"
+
+
+def fresh_field(fld: Field) -> Field:
+    """The same field as a new object, without any of the caches ``fld`` has filled."""
+    return fld.with_drone(fld.drone)
+
+
+def fingerprint(fld: Field) -> str:
+    """12 hex digits identifying a field's cells, start, cell width and drone (speed, motion).
+
+    Under the paper's motion the hash is that of the earlier versions (cells, start, width,
+    speed), so the rows of older runs still resume; any other drone adds its whole spec.
+    """
+    text = f"{fld.to_ascii()}|{fld.cell_width_m!r}|{fld.drone.speed_mps!r}"
+    if fld.drone.motion != "paper":
+        d = fld.drone
+        text += f"|{d.motion}|{d.accel_mps2!r}|{d.jerk_mps3!r}"
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def with_motion(instances: Sequence[Instance], motions: Sequence[str]) -> list[Instance]:
+    """Every instance under each motion model, in that order (same names, other drones).
+
+    The drone keeps its speed, acceleration and jerk; only ``DroneSpec.motion`` changes.
+
+    Raises:
+        ValueError: an unknown motion model.
+    """
+    bad = [m for m in motions if m not in MOTIONS]
+    if bad or not motions:
+        raise ValueError(f"unknown motion {bad or motions!r}: use one of {', '.join(MOTIONS)}")
+    out: list[Instance] = []
+    for motion in dict.fromkeys(motions):
+        for inst in instances:
+            if inst.field.drone.motion == motion:
+                out.append(inst)
+                continue
+            drone = dataclasses.replace(inst.field.drone, motion=motion)
+            out.append(Instance(inst.name, inst.suite, inst.field.with_drone(drone)))
+    return out
+
+
+def scale_instances(sizes: Sequence[int] = SCALE_SIZES) -> list[Instance]:
+    """The ``scale`` suite: ``rect-nxn`` and ``irregular-nxn`` for each ``n`` in ``sizes``.
+
+    The fields are :func:`agri_gym.generators.scale_suite`'s. Until that function exists, the
+    irregular fields come from :func:`agri_gym.generators.random_irregular_field` seeded with
+    ``n`` (same names).
+    """
+    from agri_gym import generators
+
+    suite = getattr(generators, "scale_suite", None)
+    if suite is not None:
+        fields = list(suite(tuple(sizes)))
+    else:
+        import numpy as np
+
+        fields = []
+        for n in sizes:
+            fields.append(Field.rectangle(n, n, name=f"rect-{n}x{n}"))
+            rng = np.random.default_rng(n)
+            fields.append(generators.random_irregular_field(rng, n, n, name=f"irregular-{n}x{n}"))
+    return [Instance(f.name, "scale", f) for f in fields]
+
+
+_SCALE_TOKEN = re.compile(r"^(?:scale-(\d+)|(?:rect|irregular)-(\d+)x\2)$")
+
+
+def _scale_token(token: str) -> list[Instance] | None:
+    """``scale-N`` (both fields of side N) or ``rect-NxN`` / ``irregular-NxN``; else None."""
+    match = _SCALE_TOKEN.match(token)
+    if match is None:
+        return None
+    if match.group(1) is not None:
+        return scale_instances((int(match.group(1)),))
+    found = scale_instances((int(match.group(2)),))
+    return [i for i in found if i.name == token]
+
+
+_SIZE_LIKE = re.compile(r"^\s*\d*\s*[xX]\s*\d*\s*$")
+
+
+def _looks_like_size(token: str) -> bool:
+    return bool(_SIZE_LIKE.match(token))
+
+
+def field_from_token(token: str) -> Instance:
+    """One field from a CLI token: a size (``6x6``), a suite name or an ASCII drawing file.
+
+    Raises:
+        ValueError: a malformed size, an unreadable or malformed file, or an unknown name.
+    """
+    from agri_gym.generators import irregular_suite, parse_size
+
+    token = token.strip()
+    if _looks_like_size(token):
+        rows, cols = parse_size(token)
+        name = f"{rows}x{cols}"
+        suite_name = "paper" if (rows, cols) in _paper_sizes() else "custom"
+        return Instance(name, suite_name, Field.rectangle(rows, cols, name=name))
+    suite = {f.name: f for f in irregular_suite()}
+    if token in suite:
+        return Instance(token, "irregular", suite[token])
+    path = Path(token)
+    if path.is_file():
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"cannot read field file {token!r}: {exc}") from None
+        try:
+            fld = Field.from_ascii(text, name=path.stem)
+        except ValueError as exc:
+            raise ValueError(f"field file {token!r}: {exc}") from None
+        return Instance(path.stem, "custom", fld)
+    raise ValueError(
+        f"unknown instance {token!r}: use 'paper', 'irregular', 'scale', a size like '6x6', "
+        f"'scale-20', 'rect-50x50', 'irregular-100x100', an irregular suite name "
+        f"({', '.join(suite)}) or the path of an ASCII field file"
+    )
+
+
+def _paper_sizes() -> tuple[tuple[int, int], ...]:
+    from agri_gym.generators import PAPER_SIZES
+
+    return PAPER_SIZES
+
+
+def resolve_instances(tokens: Sequence[str] | None, *, quick: bool = False) -> list[Instance]:
+    """Instances for ``--instances``: ``paper``, ``irregular``, sizes, suite names or files.
+
+    The default is every paper rectangle and the whole irregular suite (``--quick``: the paper
+    rectangles and two irregular fields). ``scale`` is the scale suite (20x20 .. 100x100),
+    ``scale-N`` its two fields of side N, ``rect-NxN`` / ``irregular-NxN`` one of them.
+    """
+    from agri_gym.generators import irregular_suite, paper_instances
+
+    if not tokens:
+        tokens = ["paper", *QUICK_IRREGULAR] if quick else ["paper", "irregular"]
+    out: list[Instance] = []
+    for token in tokens:
+        token = token.strip()
+        if token == "paper":
+            found = [Instance(f.name, "paper", f) for f in paper_instances()]
+        elif token == "irregular":
+            found = [Instance(f.name, "irregular", f) for f in irregular_suite()]
+        elif token == "scale":
+            found = scale_instances()
+        else:
+            found = _scale_token(token) or [field_from_token(token)]
+        for inst in found:
+            same = next((o for o in out if o.name == inst.name), None)
+            if same is None:
+                out.append(inst)
+            elif same.fingerprint != inst.fingerprint:
+                raise ValueError(
+                    f"two different fields are both named {inst.name!r}; rename one file"
+                )
+    return out
