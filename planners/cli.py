@@ -19,6 +19,7 @@ import math
 import os
 import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -207,7 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument(
         "--field",
         required=True,
-        help="an ASCII field file, a size like 6x6, or an irregular suite name",
+        help="an ASCII field file, a size like 6x6, an irregular suite name, or a field "
+        "boundary (.geojson/.json, .kml, .gml/.xml, .wkt, .gpkg, .shp; needs the geo extra)",
     )
     plan.add_argument("--planner", required=True, help="registry name or bench label")
     plan.add_argument("--seed", type=int, default=None)
@@ -220,12 +222,99 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="planner constructor parameter (repeatable)",
     )
-    plan.add_argument("--out", type=Path, default=None, help="write the tour as JSON here")
+    plan.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="write the tour as JSON here (.json), or, for a boundary file, the mission: "
+        ".plan (QGroundControl), .waypoints (QGC WPL 110), .kml or .geojson",
+    )
     plan.add_argument("--png", type=Path, default=None, help="draw the tour to this PNG")
     plan.add_argument(
         "--no-reference", action="store_true", help="skip the reference (no gap printed)"
     )
+    geo = plan.add_argument_group("boundary files (--field FILE.geojson etc.)")
+    geo.add_argument(
+        "--cell-width", type=_positive_float, default=5.0, help="cell side in metres (default 5)"
+    )
+    geo.add_argument(
+        "--angle",
+        type=_angle,
+        default="auto",
+        help="grid direction: 'auto' (along the field) or degrees counterclockwise from east",
+    )
+    geo.add_argument(
+        "--headland", type=_metres, default=0.0, help="inward headland, metres (default 0)"
+    )
+    geo.add_argument(
+        "--rule", default="centre", help="target rule: 'centre' (default) or 'fraction:F'"
+    )
+    geo.add_argument(
+        "--margin", type=_metres, default=1.0, help="no-fly safety margin, metres (default 1)"
+    )
+    geo.add_argument(
+        "--no-fly", type=Path, default=None, help="a boundary file of extra no-fly zones"
+    )
+    geo.add_argument(
+        "--feature",
+        type=_feature,
+        default=None,
+        help="which feature of a file with several: an index or PROPERTY=VALUE",
+    )
+    geo.add_argument(
+        "--crs", default=None, help="the file's CRS if not lon/lat: EPSG:xxxx or 'planar'"
+    )
+    geo.add_argument(
+        "--altitude", type=_positive_float, default=3.0, help="flight altitude, m (default 3)"
+    )
+    geo.add_argument(
+        "--firmware",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="spray commands: DO_SPRAYER (ardupilot, default) or DO_SET_SERVO (px4)",
+    )
+    geo.add_argument("--servo-channel", type=_positive_int, default=9, help="px4 spray servo")
+    geo.add_argument("--servo-pwm-on", type=_positive_int, default=1900, help="px4 PWM on")
+    geo.add_argument("--servo-pwm-off", type=_positive_int, default=1100, help="px4 PWM off")
     return parser
+
+
+def _angle(text: str) -> float | str:
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected 'auto' or degrees, got {text!r}")
+    return value
+
+
+def _metres(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number of metres, got {text!r}")
+    return value
+
+
+def _feature(text: str) -> int | dict[str, Any]:
+    key, sep, raw = text.partition("=")
+    if not sep:
+        try:
+            return int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a feature index or PROPERTY=VALUE, got {text!r}"
+            ) from None
+    try:
+        value = json.loads(raw)
+    except ValueError:
+        value = raw
+    return {key.strip(): value}
 
 
 # -------------------------------------------------------------------------------- bench
@@ -369,12 +458,51 @@ def _atomic_png(fld: Any, tour: Sequence[int], path: Path, title: str) -> Path:
     return path
 
 
+GEO_SUFFIXES = (".geojson", ".json", ".kml", ".gml", ".xml", ".wkt", ".gpkg", ".shp")
+MISSION_SUFFIXES = (".plan", ".waypoints", ".kml", ".geojson")
+# Above this many targets `plan` skips the exact/LKH reference by default (they are built for
+# benchmark sizes and would dominate the run) and prints the MST lower bound instead.
+REFERENCE_MAX_TARGETS = 400
+ASCII_MAX_CELLS = 4000
+
+
+def _is_geo_token(token: str) -> bool:
+    return Path(token).suffix.lower() in GEO_SUFFIXES
+
+
+def _geo_instance(args: argparse.Namespace) -> Any:
+    from agri_gym.geo import read_field
+    from planners import bench
+
+    fld = read_field(
+        args.field,
+        args.cell_width,
+        angle=args.angle,
+        headland_m=args.headland,
+        rule=args.rule,
+        no_fly=args.no_fly,
+        feature=args.feature,
+        crs=args.crs,
+        margin_m=args.margin,
+    )
+    return bench.Instance(fld.name, "custom", fld)
+
+
 def _plan(args: argparse.Namespace) -> int:
     from agri_gym.tour import score_tour
     from planners import bench
 
-    instance = bench.field_from_token(args.field)
+    t_start = time.perf_counter()
+    geo = _is_geo_token(args.field)
+    mission_out = args.out is not None and args.out.suffix.lower() in MISSION_SUFFIXES
+    if mission_out and not geo:
+        raise ValueError(
+            f"--out {args.out}: a mission needs a field read from a boundary file "
+            f"({', '.join(GEO_SUFFIXES)}); use --out FILE.json for the tour"
+        )
+    instance = _geo_instance(args) if geo else bench.field_from_token(args.field)
     fld = instance.field
+    t_field = time.perf_counter() - t_start
     specs = bench.resolve_specs([args.planner])
     spec = specs[0]
     if args.param:
@@ -398,7 +526,16 @@ def _plan(args: argparse.Namespace) -> int:
         f"targets, start {fld.start})",
         file=out,
     )
-    print(fld.to_ascii(), file=out)
+    if geo:
+        stats = getattr(fld.georef, "stats", {})
+        print(
+            f"grid: {fld.cell_width_m:g} m cells at {stats['angle_deg']:.1f} deg in "
+            f"{stats['crs']}; targets {stats['target_area_m2'] / 1e4:.2f} ha of "
+            f"{stats['polygon_area_m2'] / 1e4:.2f} ha; read + grid {t_field:.1f} s",
+            file=out,
+        )
+    if fld.n_cells <= ASCII_MAX_CELLS:
+        print(fld.to_ascii(), file=out)
     print(
         f"planner: {spec.label} params {json.dumps(result.info.get('params', {}), default=str)}",
         file=out,
@@ -427,14 +564,27 @@ def _plan(args: argparse.Namespace) -> int:
             flight_time_s=score.flight_time_s if valid else None,
             problems=list(score.problems),
         )
-        print(f"tour: {' '.join(map(str, tour))}", file=out)
+        if len(tour) <= 200:
+            print(f"tour: {' '.join(map(str, tour))}", file=out)
         print(f"flight time: {score.flight_time_s:.3f} s (score_tour); valid: {valid}", file=out)
         for problem in score.problems:
             print(f"  problem: {problem}", file=out)
     else:
         record.update(valid=False, flight_time_s=None, problems=["no tour"])
         print("no feasible tour found", file=out)
-    if valid and not args.no_reference:
+    big = fld.n_targets > REFERENCE_MAX_TARGETS
+    if valid and not args.no_reference and big:
+        from agri_gym.tour import lower_bound_s
+
+        bound = lower_bound_s(fld)
+        record.update(lower_bound_s=bound)
+        print(
+            f"gap: reference skipped ({fld.n_targets} targets > {REFERENCE_MAX_TARGETS}); "
+            f"{100.0 * (score.flight_time_s - bound) / bound:+.2f}% above the MST bound "
+            f"{bound:.1f} s",
+            file=out,
+        )
+    if valid and not args.no_reference and not big:
         ref = bench.compute_reference(instance, exact_time_limit_s=10.0)
         gap = 100.0 * (score.flight_time_s - ref.reference_s) / ref.reference_s
         record.update(
@@ -446,13 +596,34 @@ def _plan(args: argparse.Namespace) -> int:
         proof = "proven optimum" if ref.proven else "best known"
         print(f"gap: {gap:+.2f}% vs {ref.reference_s:.3f} s ({ref.reference}, {proof})", file=out)
     print(f"time: wall {result.wall_time_s:.3f} s, solver {result.solver_time_s:.3f} s", file=out)
-    if args.out is not None:
+    if args.out is not None and mission_out and valid:
+        from agri_gym.geo import write_mission
+
+        write_mission(
+            fld,
+            tour,
+            args.out,
+            altitude_m=args.altitude,
+            firmware=args.firmware,
+            servo_channel=args.servo_channel,
+            servo_pwm_on=args.servo_pwm_on,
+            servo_pwm_off=args.servo_pwm_off,
+        )
+        print(f"wrote {args.out} ({args.firmware} mission)", file=out)
+    elif args.out is not None and not mission_out:
         bench.atomic_write_text(args.out, json.dumps(record, indent=2) + "\n")
         print(f"wrote {args.out}", file=out)
     if args.png is not None and tour:
         title = f"{spec.label}: {record.get('flight_time_s') or 0:.1f} s"
-        _atomic_png(fld, tour, args.png, title)
+        if geo:
+            from agri_gym.geo.draw import plot_geo
+
+            plot_geo(fld, tour, args.png, title=title)
+        else:
+            _atomic_png(fld, tour, args.png, title)
         print(f"wrote {args.png}", file=out)
+    if geo:
+        print(f"total: {time.perf_counter() - t_start:.1f} s (file -> mission)", file=out)
     if not valid:
         print("agri-spray plan: no valid tour", file=sys.stderr)
         return EXIT_NO_TOUR

@@ -1,0 +1,291 @@
+"""Mission files: QGroundControl ``.plan``, ``.waypoints`` (QGC WPL 110), ``.kml``, ``.geojson``.
+
+Axis order: ``.plan`` and ``.waypoints`` write [lat, lon]; GeoJSON and KML write lon, lat.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+from xml.sax.saxutils import escape
+
+import numpy as np
+
+from agri_gym.field import CellKind, Field
+from agri_gym.geo.mission import (
+    CMD,
+    FIRMWARES,
+    FRAME_GLOBAL,
+    FlightPath,
+    MissionItem,
+    _georef,
+    build_mission,
+)
+
+__all__ = ["FORMATS", "plan_dict", "write_mission"]
+
+FORMATS = (".plan", ".waypoints", ".kml", ".geojson")
+VEHICLE_MULTIROTOR = 2  # MAV_TYPE_QUADROTOR
+_CELL_KIND_NAMES = {int(k): k.name.lower() for k in CellKind}
+
+
+def _atomic_write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _round(v: float | None, nd: int) -> float | None:
+    return None if v is None else round(float(v), nd)
+
+
+def _ring_lonlat(ref: Any, ring: Any) -> list[list[float]]:
+    xy = np.asarray(ring.coords, dtype=float)
+    lon, lat = ref.to_lonlat(xy[:, 0], xy[:, 1])
+    return [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lon, lat, strict=True)]
+
+
+def _polygons(geom: Any) -> list[Any]:
+    if geom is None or geom.is_empty:
+        return []
+    return list(getattr(geom, "geoms", [geom]))
+
+
+def _fence_zones(ref: Any) -> tuple[list[list[list[float]]], list[list[list[float]]]]:
+    """(inclusion rings, exclusion rings) in lon/lat: the outlines, then holes + no-fly zones."""
+    include = [_ring_lonlat(ref, p.exterior) for p in _polygons(ref.outline_m)]
+    exclude = [_ring_lonlat(ref, p.exterior) for g in ref.no_fly_m for p in _polygons(g)]
+    if not ref.no_fly_m:
+        exclude = [_ring_lonlat(ref, r) for p in _polygons(ref.outline_m) for r in p.interiors]
+    return include, exclude
+
+
+# ----------------------------------------------------------------------------------- plan
+def plan_dict(
+    fld: Field,
+    items: list[MissionItem],
+    home: tuple[float, float],
+    *,
+    altitude_m: float,
+    firmware: str,
+) -> dict[str, Any]:
+    """The QGroundControl plan (fileType Plan, version 1; mission version 2) as a dict."""
+    ref = _georef(fld)
+    json_items = []
+    for k, it in enumerate(items, start=1):
+        entry: dict[str, Any] = {}
+        if it.is_nav:
+            entry.update(AMSLAltAboveTerrain=None, Altitude=altitude_m, AltitudeMode=1)
+        nd = 8
+        entry.update(
+            autoContinue=True,
+            command=it.command,
+            doJumpId=k,
+            frame=it.frame,
+            params=[_round(p, nd) for p in it.params],
+            type="SimpleItem",
+        )
+        json_items.append(entry)
+    include, exclude = _fence_zones(ref)
+    # QGC fence polygons are open rings of [lat, lon]
+    polygons = [
+        {"inclusion": True, "polygon": [[lat, lon] for lon, lat in ring[:-1]], "version": 1}
+        for ring in include
+    ] + [
+        {"inclusion": False, "polygon": [[lat, lon] for lon, lat in ring[:-1]], "version": 1}
+        for ring in exclude
+    ]
+    return {
+        "fileType": "Plan",
+        "geoFence": {"circles": [], "polygons": polygons, "version": 2},
+        "groundStation": "AgriSpray",
+        "mission": {
+            "cruiseSpeed": float(fld.drone.speed_mps),
+            "firmwareType": FIRMWARES[firmware],
+            "globalPlanAltitudeMode": 1,
+            "hoverSpeed": float(fld.drone.speed_mps),
+            "items": json_items,
+            "plannedHomePosition": [round(home[0], 8), round(home[1], 8), 0],
+            "vehicleType": VEHICLE_MULTIROTOR,
+            "version": 2,
+        },
+        "rallyPoints": {"points": [], "version": 2},
+        "version": 1,
+    }
+
+
+# ------------------------------------------------------------------------------ waypoints
+def _fmt(v: float | None) -> str:
+    if v is None:
+        return "0"
+    return f"{float(v):.8f}".rstrip("0").rstrip(".") if v != int(v) else str(int(v))
+
+
+def waypoints_text(items: list[MissionItem], home: tuple[float, float]) -> str:
+    """QGC WPL 110: line 0 is home (frame 0, absolute), then the items, tab-separated."""
+    lines = ["QGC WPL 110"]
+    lines.append("\t".join(["0", "1", str(FRAME_GLOBAL), str(CMD["NAV_WAYPOINT"]), "0", "0", "0",
+                            "0", f"{home[0]:.8f}", f"{home[1]:.8f}", "0", "1"]))  # fmt: skip
+    for seq, it in enumerate(items, start=1):
+        p = list(it.params)
+        lat = f"{float(p[4] or 0.0):.8f}"
+        lon = f"{float(p[5] or 0.0):.8f}"
+        row = [str(seq), "0", str(it.frame), str(it.command)]
+        row += [_fmt(v) for v in p[:4]] + [lat, lon, _fmt(p[6]), "1"]
+        lines.append("\t".join(row))
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------- kml/json
+def _path_lonlat(ref: Any, path: FlightPath) -> list[list[float]]:
+    lon, lat = ref.to_lonlat(path.points[:, 0], path.points[:, 1])
+    lon, lat = np.atleast_1d(lon), np.atleast_1d(lat)
+    return [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lon, lat, strict=True)]
+
+
+def kml_text(fld: Field, path: FlightPath, altitude_m: float) -> str:
+    """The path as a KML LineString (relative to ground), with the field and no-fly zones."""
+    ref = _georef(fld)
+
+    def coords(ring: list[list[float]], alt: float) -> str:
+        return " ".join(f"{lon},{lat},{alt:g}" for lon, lat in ring)
+
+    include, exclude = _fence_zones(ref)
+    marks = [
+        "<Placemark><name>path</name><LineString><altitudeMode>relativeToGround</altitudeMode>"
+        f"<coordinates>{coords(_path_lonlat(ref, path), altitude_m)}</coordinates>"
+        "</LineString></Placemark>"
+    ]
+    for ring in include:
+        marks.append(
+            f"<Placemark><name>{escape(fld.name or 'field')}</name><Polygon><outerBoundaryIs>"
+            f"<LinearRing><coordinates>{coords(ring, 0)}</coordinates></LinearRing>"
+            "</outerBoundaryIs></Polygon></Placemark>"
+        )
+    for k, ring in enumerate(exclude):
+        marks.append(
+            f"<Placemark><name>no-fly {k}</name><Polygon><outerBoundaryIs><LinearRing>"
+            f"<coordinates>{coords(ring, 0)}</coordinates></LinearRing></outerBoundaryIs>"
+            "</Polygon></Placemark>"
+        )
+    body = "\n".join(marks)
+    return (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<kml xmlns="http://www.opengis.net/kml/2.2"><Document>\n'
+        f"{body}\n</Document></kml>\n"
+    )
+
+
+def geojson_dict(fld: Field, path: FlightPath, altitude_m: float) -> dict[str, Any]:
+    """The path (LineString), the spray-on runs, the field, the no-fly zones and the cells."""
+    ref = _georef(fld)
+    line = _path_lonlat(ref, path)
+    runs = [
+        [line[k], line[k + 1]] for k in np.flatnonzero(path.spray).tolist()
+    ]  # one 2-point line per sprayed segment
+    feats: list[dict[str, Any]] = [
+        {
+            "type": "Feature",
+            "properties": {"kind": "path", "altitude_m": altitude_m, "length_m": path.length_m},
+            "geometry": {"type": "LineString", "coordinates": line},
+        },
+        {
+            "type": "Feature",
+            "properties": {"kind": "spray"},
+            "geometry": {"type": "MultiLineString", "coordinates": runs},
+        },
+    ]
+    for poly in _polygons(ref.outline_m):
+        rings = [_ring_lonlat(ref, poly.exterior)] + [_ring_lonlat(ref, r) for r in poly.interiors]
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": {"kind": "field", "name": fld.name},
+                "geometry": {"type": "Polygon", "coordinates": rings},
+            }
+        )
+    for g in ref.no_fly_m:
+        for poly in _polygons(g):
+            feats.append(
+                {
+                    "type": "Feature",
+                    "properties": {"kind": "no-fly"},
+                    "geometry": {
+                        "type": "Polygon",
+                        "coordinates": [_ring_lonlat(ref, poly.exterior)],
+                    },
+                }
+            )
+    feats.extend(_cell_features(fld, ref))
+    return {"type": "FeatureCollection", "features": feats}
+
+
+def _cell_features(fld: Field, ref: Any) -> list[dict[str, Any]]:
+    """Every flyable cell as a square polygon with its kind (no-fly cells are left out)."""
+    kinds = fld.kind_grid.ravel()
+    cells = np.flatnonzero(kinds != CellKind.NOFLY)
+    w = fld.cell_width_m
+    x0 = (cells % fld.cols) * w
+    y0 = (cells // fld.cols) * w
+    cx = np.stack([x0, x0 + w, x0 + w, x0, x0], axis=1)
+    cy = np.stack([y0, y0, y0 + w, y0 + w, y0], axis=1)
+    lon, lat = ref.to_lonlat(cx.ravel(), cy.ravel())
+    lon = np.round(np.asarray(lon).reshape(-1, 5), 8)
+    lat = np.round(np.asarray(lat).reshape(-1, 5), 8)
+    out = []
+    for k, cell in enumerate(cells.tolist()):
+        ring = [[float(a), float(b)] for a, b in zip(lon[k], lat[k], strict=True)]
+        out.append(
+            {
+                "type": "Feature",
+                "properties": {
+                    "kind": _CELL_KIND_NAMES[int(kinds[cell])],
+                    "cell": cell,
+                    "start": cell == fld.start,
+                },
+                "geometry": {"type": "Polygon", "coordinates": [ring]},
+            }
+        )
+    return out
+
+
+def write_mission(
+    fld: Field,
+    tour: Any,
+    path: str | Path,
+    *,
+    altitude_m: float = 3.0,
+    firmware: str = "ardupilot",
+    **options: Any,
+) -> Path:
+    """See :func:`agri_gym.geo.mission.write_mission`."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(f"unknown mission format {path.suffix!r}; use one of {', '.join(FORMATS)}")
+    items, home, flown = build_mission(
+        fld, tour, altitude_m=altitude_m, firmware=firmware, **options
+    )
+    if suffix == ".plan":
+        plan = plan_dict(fld, items, home, altitude_m=float(altitude_m), firmware=firmware)
+        from agri_gym.geo.validate import check_plan
+
+        check_plan(plan)  # never write a plan our own validator refuses
+        text = json.dumps(plan, indent=4) + "\n"
+    elif suffix == ".waypoints":
+        text = waypoints_text(items, home)
+    elif suffix == ".kml":
+        text = kml_text(fld, flown, float(altitude_m))
+    else:
+        text = json.dumps(geojson_dict(fld, flown, float(altitude_m))) + "\n"
+    return _atomic_write(path, text)
