@@ -167,7 +167,10 @@ def _offset_trial(
     cc, rr = np.meshgrid(np.arange(cols), np.arange(rows))
     bx0 = x0 + cc.ravel() * w
     by0 = y0 + rr.ravel() * w
-    boxes = shapely.box(bx0, by0, bx0 + w, by0 + w)
+    # shrunk by a micrometre so that float noise from the rotation doesn't reject a cell whose
+    # edge lies on the outline
+    eps = 1e-6
+    boxes = shapely.box(bx0 + eps, by0 + eps, bx0 + w - eps, by0 + w - eps)
     flyable = shapely.covers(flight, boxes)
     if frac is None:
         inside = shapely.contains_xy(spray, bx0 + 0.5 * w, by0 + 0.5 * w)
@@ -176,7 +179,7 @@ def _offset_trial(
         idx = np.flatnonzero(flyable)
         if idx.size:
             inter = shapely.area(shapely.intersection(boxes[idx], spray))
-            inside[idx] = inter >= frac * w * w - 1e-9
+            inside[idx] = inter >= frac * shapely.area(boxes[idx]) - 1e-9
     kinds = np.full(rows * cols, int(CellKind.NOFLY), dtype=np.int8)
     kinds[flyable] = int(CellKind.FREE)
     kinds[flyable & inside] = int(CellKind.TARGET)
@@ -272,14 +275,13 @@ def build_grid(
     shapely.prepare(flight)
     shapely.prepare(spray)
     bounds = outline.bounds
-    best: tuple[int, np.ndarray, float, float] | None = None
-    for i in range(OFFSETS):
-        for j in range(OFFSETS):
-            trial = _offset_trial(flight, spray, bounds, w, w * i / OFFSETS, w * j / OFFSETS, frac)
-            if best is None or trial[0] > best[0]:
-                best = trial
-    assert best is not None  # OFFSETS >= 1
-    n_targets, kinds, x0, y0 = best
+    trials = [
+        _offset_trial(flight, spray, bounds, w, w * i / OFFSETS, w * j / OFFSETS, frac)
+        for i in range(OFFSETS)
+        for j in range(OFFSETS)
+    ]
+    # the most targets; ties go to the first (offset 0: the grid flush with the outline)
+    n_targets, kinds, x0, y0 = max(trials, key=lambda t: t[0])
     if n_targets == 0:
         why = f"with a headland of {headland_m} m " if headland_m > 0 else ""
         raise ValueError(
