@@ -190,10 +190,18 @@ def lower_bound_s(field: Field) -> float:
     field = _check_field(field)
     cached = _LB_CACHE.get(field)
     if cached is None:
-        from scipy.sparse.csgraph import minimum_spanning_tree
-
-        times = travel_time_matrix(field)
-        # csgraph treats zeros as missing edges; distinct cells are never at distance zero.
-        cached = float(minimum_spanning_tree(times).sum())
+        cached = field.mst_length_m() / field.drone.speed_mps
         _LB_CACHE[field] = cached
     return cached
+
+
+def out_and_back_times_s(field: Field, cells: np.ndarray) -> np.ndarray:
+    """Flight time of the sortie station -> cell -> station for each target cell.
+
+    The UAV turns back at the cell (a stop), so it is twice the one-way time.
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    station = np.full(cells.shape, field.start, dtype=np.int64)
+    if field.drone.motion == "paper":
+        return 2.0 * field.leg_distances_m(station, cells) / field.drone.speed_mps
+    raise NotImplementedError("out-and-back times under stop-and-turn: see agri_gym.motion")
