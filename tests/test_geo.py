@@ -6,6 +6,8 @@ import json
 import math
 import sqlite3
 import struct
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -311,3 +313,19 @@ def test_read_field_builds_a_field_with_its_georef() -> None:
     lon, lat = lonlat[5]
     again = read_field(DATA / "test.json", 20.0, start=(lon, lat))
     assert again.start == int(fld.targets[5])
+
+
+def test_import_agri_gym_stays_geo_free() -> None:
+    code = (
+        "import sys, agri_gym, agri_gym.geo; "
+        "heavy = [m for m in ('shapely', 'pyproj', 'shapefile') if m in sys.modules]; "
+        "print(heavy)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=DATA.parents[2],
+    )
+    assert out.stdout.strip() == "[]"

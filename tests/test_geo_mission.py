@@ -209,6 +209,8 @@ def test_plan_passes_the_validator_and_negative_cases_fail(
     assert plan["mission"]["firmwareType"] == 3 and plan["mission"]["vehicleType"] == 2
     fence = plan["geoFence"]["polygons"]
     assert [p["inclusion"] for p in fence] == [True, False]  # the outline, the no-fly zone
+    lat, lon = np.asarray(fence[0]["polygon"]).T  # [lat, lon] in the plan
+    assert np.all(np.abs(lat - 51.51) < 0.01) and np.all(np.abs(lon - 6.06) < 0.01)
     # exact the MAVSDK importer's refusals, and the docs' rules
     cases: dict[str, tuple[Any, str]] = {
         "overall version": (lambda p: p.update(version=2), "plan.version"),

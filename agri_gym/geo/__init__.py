@@ -70,7 +70,7 @@ def field_from_polygon(
     return Field(
         rows=grid.rows,
         cols=grid.cols,
-        kinds=tuple(int(k) for k in grid.kinds.ravel()),  # type: ignore[misc]
+        kinds=grid.kinds,  # type: ignore[arg-type]
         start=grid.start,
         cell_width_m=grid.cell_width_m,
         drone=drone if drone is not None else DroneSpec(),
