@@ -534,6 +534,12 @@ def _plan(args: argparse.Namespace) -> int:
             f"{stats['polygon_area_m2'] / 1e4:.2f} ha; read + grid {t_field:.1f} s",
             file=out,
         )
+        if stats.get("unreachable_targets"):
+            print(
+                f"note: {stats['unreachable_targets']} target cell(s) cut off from the start "
+                "(a narrow neck or a separate part) were made no-fly",
+                file=out,
+            )
     if fld.n_cells <= ASCII_MAX_CELLS:
         print(fld.to_ascii(), file=out)
     print(

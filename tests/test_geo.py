@@ -329,3 +329,21 @@ def test_import_agri_gym_stays_geo_free() -> None:
         cwd=DATA.parents[2],
     )
     assert out.stdout.strip() == "[]"
+
+
+def test_multipolygon_keeps_the_part_with_the_start_and_counts_the_rest() -> None:
+    from shapely.geometry import MultiPolygon
+
+    big, small = box(0, 0, 60, 40), box(100, 0, 120, 20)
+    grid = build_grid(MultiPolygon([big, small]), "planar", 10.0, angle=0)
+    assert int((grid.kinds == CellKind.TARGET).sum()) == 24  # the 6 x 4 part
+    assert grid.georef.stats["unreachable_targets"] == 4  # the 2 x 2 part, made no-fly
+    # a start in the small part keeps that one instead
+    grid = build_grid(MultiPolygon([big, small]), "planar", 10.0, angle=0, start=(110, 10))
+    assert int((grid.kinds == CellKind.TARGET).sum()) == 4
+
+
+def test_gml_parcel_is_named_by_its_field_element() -> None:
+    feats = read_features(DATA / "test1.xml")
+    assert len(feats) == 1  # the Edge / Refline / Path LineStrings are not polygons
+    assert feats[0].properties == {"element": "Field", "id": "boundary"}

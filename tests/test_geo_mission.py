@@ -198,6 +198,10 @@ def test_sortie_return_flies_home_with_the_spray_off() -> None:
     back = at_station[2]
     assert path.spray[back - 2] and not path.spray[back - 1]
     assert not path.spray[back]  # leaving again: already sprayed, off until the next cell
+    # a mission that ends back at the station (a finite tank) ends with the spray off
+    ends_home = flight_path(fld, [*tour, s], merge=False)
+    assert np.allclose(ends_home.points[-1], fld.centre_m(s)) and not ends_home.spray[-1]
+    assert _sprayed_length_per_cell(fld, ends_home)[s] == pytest.approx(10.0)
 
 
 def test_plan_passes_the_validator_and_negative_cases_fail(

@@ -163,6 +163,7 @@ def flight_path(fld: Field, tour: Any, *, merge: bool = True) -> FlightPath:
     left: set[int] = set()
     points: list[tuple[float, float]] = [fld.centre_m(cells[0])]
     flags: list[bool] = []
+    entering = False
     for k, pts in enumerate(legs):
         a, b = cells[k], cells[k + 1]
         if a == b:
@@ -178,19 +179,18 @@ def flight_path(fld: Field, tour: Any, *, merge: bool = True) -> FlightPath:
         flags.extend(seg_flags)
     if len(points) > 1:
         # The station and the last cell are only half crossed so far: back up half a cell
-        # (spray off) before the first run and run on half a cell after the last, in line with
-        # the first and last segments; a half cell from a centre stays inside that cell.
+        # (spray off) before the first run and run on half a cell after the last (unless the
+        # mission ends with a return to the station), in line with the first and last
+        # segments; half a cell from a centre stays inside that cell.
         p0, p1 = np.asarray(points[0]), np.asarray(points[1])
         back = p0 - half * (p1 - p0) / np.hypot(*(p1 - p0))
-        q0, q1 = np.asarray(points[-2]), np.asarray(points[-1])
-        ahead = q1 + half * (q1 - q0) / np.hypot(*(q1 - q0))
-        points = [
-            points[0],
-            (float(back[0]), float(back[1])),
-            *points,
-            (float(ahead[0]), float(ahead[1])),
-        ]
-        flags = [False, True, *flags, True]
+        points = [points[0], (float(back[0]), float(back[1])), *points]
+        flags = [False, True, *flags]
+        if entering:
+            q0, q1 = np.asarray(points[-2]), np.asarray(points[-1])
+            ahead = q1 + half * (q1 - q0) / np.hypot(*(q1 - q0))
+            points.append((float(ahead[0]), float(ahead[1])))
+            flags.append(True)
     arr = np.asarray(points, dtype=float).reshape(-1, 2)
     spray = np.asarray(flags, dtype=bool)
     if merge and len(arr) > 2:
