@@ -5,6 +5,8 @@ Default: the largest Fields2Cover parcel (tests/data/fields/test_2_cell.json, "f
 (issue 12) is <= 60 s for a 20 ha field with ``agri-spray plan`` defaults.
 
     python scripts/bench_geo.py [--planner greedy] [--cell-width 5] [--file F --feature K]
+    python scripts/bench_geo.py --area-ha 20 --cli   # field2 shrunk to 20 ha, timed through
+                                                     # `agri-spray plan ... --out mission.plan`
 """
 
 from __future__ import annotations
@@ -30,15 +32,65 @@ def main() -> None:
     parser.add_argument("--planner", default="serpentine")
     parser.add_argument("--time-limit", type=float, default=None)
     parser.add_argument("--out", default=".plan", help="mission suffix (.plan, .waypoints, ...)")
+    parser.add_argument(
+        "--area-ha", type=float, default=None, help="scale the parcel to this area first"
+    )
+    parser.add_argument(
+        "--cli",
+        action="store_true",
+        help="time the command `agri-spray plan --field FILE --cell-width W --planner NAME "
+        "--out mission.plan` (in-process) instead of the three calls",
+    )
     args = parser.parse_args()
     feature = json.loads(args.feature) if args.feature.strip()[:1] in "{[" else int(args.feature)
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.area_ha is not None:
+            args.file = _scaled_copy(args.file, feature, args.area_ha, Path(tmp))
+            feature = 0
+        if args.cli:
+            _time_cli(args, Path(tmp))
+        else:
+            _time_calls(args, feature)
+
+
+def _scaled_copy(path: Path, feature: object, area_ha: float, tmp: Path) -> Path:
+    """The parcel scaled about its centroid to ``area_ha``, written as a one-feature GeoJSON."""
+    from shapely.affinity import scale
+    from shapely.geometry import mapping
+
+    from agri_gym.geo import read_boundary
+    from agri_gym.geo.grid import build_grid
+
+    geom, crs = read_boundary(path, feature=feature)  # type: ignore[arg-type]
+    have = build_grid(geom, crs, 50.0).georef.stats["polygon_area_m2"] / 1e4
+    f = (area_ha / have) ** 0.5
+    scaled = scale(geom, xfact=f, yfact=f, origin="centroid")
+    out = tmp / f"{path.stem}_{area_ha:g}ha.geojson"
+    feat = {"type": "Feature", "properties": {"area_ha": area_ha}, "geometry": mapping(scaled)}
+    out.write_text(json.dumps({"type": "FeatureCollection", "features": [feat]}))
+    return out
+
+
+def _time_cli(args: argparse.Namespace, tmp: Path) -> None:
+    from planners.cli import main as cli_main
+
+    cmd = ["plan", "--field", str(args.file), "--cell-width", f"{args.cell_width:g}",
+           "--planner", args.planner, "--out", str(tmp / "mission.plan")]  # fmt: skip
+    print("agri-spray " + " ".join(cmd), flush=True)
+    t0 = time.perf_counter()
+    rc = cli_main(cmd)
+    total = time.perf_counter() - t0
+    print(f"exit status {rc}; total file -> mission: {total:.2f} s (goal: <= 60 s for 20 ha)")
+
+
+def _time_calls(args: argparse.Namespace, feature: object) -> None:
 
     import planners
     from agri_gym.geo import read_field, write_mission
     from agri_gym.tour import score_tour
 
     t0 = time.perf_counter()
-    fld = read_field(args.file, args.cell_width, feature=feature)
+    fld = read_field(args.file, args.cell_width, feature=feature)  # type: ignore[arg-type]
     t_read = time.perf_counter() - t0
     stats = fld.georef.stats  # type: ignore[union-attr]
     t1 = time.perf_counter()
