@@ -80,6 +80,7 @@ def plot_geo(fld: Field, tour: Any, path: str | Path, *, title: str = "") -> Pat
     os.close(fd)
     try:
         fig.savefig(tmp, bbox_inches="tight")
+        os.chmod(tmp, 0o644)  # mkstemp makes it private
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
