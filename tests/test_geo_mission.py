@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 shapely = pytest.importorskip("shapely")
 pyproj = pytest.importorskip("pyproj")
@@ -316,3 +318,48 @@ def test_cli_plan_writes_a_valid_mission_and_a_png(
     assert rc == 2 and "Self-intersection" in capsys.readouterr().err
     rc = main(["plan", "--field", "4x4", "--planner", "serpentine", "--out", str(out)])
     assert rc == 2 and "boundary file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("name", "feature"), [("test.json", None), ("test_2_cell.json", 0), ("test1.xml", None)]
+)
+def test_real_parcel_missions_stay_inside(name: str, feature: int | None, tmp_path: Path) -> None:
+    fld = read_field(DATA / name, 10.0, feature=feature)
+    tour = planners.make("greedy").plan(fld).tour
+    plan = json.loads(write_mission(fld, tour, tmp_path / "m.plan").read_text())
+    assert validate_plan(plan) == []
+    nav = np.array([it["params"][4:6] for it in plan["mission"]["items"] if it["frame"] == 3])
+    x, y = fld.georef.from_lonlat(nav[:, 1], nav[:, 0])
+    outline = fld.georef.outline_m.buffer(0.5)
+    assert shapely.covers(outline, shapely.points(np.stack([x, y], axis=1))).all()
+    path = flight_path(fld, tour)
+    segs = shapely.linestrings(np.stack([path.points[:-1], path.points[1:]], axis=1))
+    assert shapely.covers(outline, segs).all()
+
+
+@settings(max_examples=8, deadline=None)
+@given(
+    angle=st.floats(0, 180),
+    hx=st.floats(15, 45),
+    hy=st.floats(12, 28),
+    seed=st.integers(0, 3),
+)
+def test_random_fields_with_a_pond_spray_every_target_and_stay_safe(
+    angle: float, hx: float, hy: float, seed: int
+) -> None:
+    outer = [(0, 0), (60, -5), (70, 40), (10, 45)]
+    pond = [(hx - 5, hy - 4), (hx + 5, hy - 4), (hx + 5, hy + 4), (hx - 5, hy + 4)]
+    fld = field_from_polygon(_lonlat_polygon([outer, pond]), 5.0, angle=angle, margin_m=1.0)
+    tour = planners.make("greedy").plan(fld).tour
+    path = flight_path(fld, tour)
+    ref = fld.georef
+    pts = shapely.points(path.points)
+    segs = shapely.linestrings(np.stack([path.points[:-1], path.points[1:]], axis=1))
+    assert shapely.covers(ref.outline_m.buffer(0.5), segs).all()
+    for zone in ref.no_fly_m:
+        assert not shapely.intersects(zone.buffer(-0.5), segs).any()
+        assert not shapely.intersects(zone.buffer(-0.5), pts).any()
+    per_cell = _sprayed_length_per_cell(fld, path)
+    kinds = fld.kind_grid.ravel()
+    assert per_cell[kinds != CellKind.TARGET].max(initial=0.0) < 1e-6
+    assert (per_cell[fld.targets] >= fld.cell_width_m - 1e-6).all()
