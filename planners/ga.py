@@ -59,10 +59,13 @@ from agri_gym.field import Field
 from agri_gym.tour import travel_time_matrix
 from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
 
-__all__ = ["GAPlanner", "order_crossover", "pmx_crossover"]
+__all__ = ["SCALE_PARAMS", "GAPlanner", "order_crossover", "pmx_crossover"]
 
-OPERATORS = ("ox", "pmx", "pygad")
+OPERATORS = ("ox", "pmx", "pygad", "gx")
 MUTATIONS = ("mixed", "inversion", "swap", "insertion")
+#: The long-tour settings measured in scripts/bench_ga.py (the paper's 512/10 run too few
+#: generations at 50x50 in 60 s): ``planners.make("ga", **SCALE_PARAMS)``.
+SCALE_PARAMS: dict[str, Any] = {"operators": "gx", "population": 32, "parents": 16}
 PARENT_SELECTIONS = ("distinct", "sss", "rws", "sus", "rank", "random", "tournament")
 
 
@@ -238,13 +241,19 @@ class GAPlanner:
         parents: parents mating per generation (pygad ``num_parents_mating``; the paper's 10).
         mutation_probability: per child for ``ox``/``pmx``, per gene for ``pygad`` (0.2).
         generations: generations to run (pygad ``num_generations``; the paper's 1000).
-        operators: ``"ox"``, ``"pmx"`` or ``"pygad"`` (see the module docstring).
+        operators: ``"ox"``, ``"pmx"``, ``"pygad"`` (the paper's small fields, see the module
+            docstring) or ``"gx"`` (long tours: :mod:`planners.ga_scale`).
         mutation: ``"mixed"``, ``"inversion"``, ``"insertion"`` or ``"swap"`` (``ox``/``pmx``
             only; ``None``: ``"mixed"``, and pygad's ``"random"`` in the ``pygad`` mode).
         fitness_power: the paper's "adjusted power coefficient": fitness = (1/T) ** power.
         keep_elitism: best solutions copied unchanged to the next generation (pygad's 1).
         parent_selection: ``"distinct"`` or a pygad ``parent_selection_type``; ``None``:
             ``"distinct"``, and pygad's default ``"sss"`` in the ``pygad`` mode.
+        candidates: ``gx``: nearest targets per target in the candidate lists.
+        local_passes: ``gx``: sweeps of improving candidate-list moves per child (0: none).
+        seed_noise: ``gx``: probability of the second-nearest step in the seeding tours.
+        polish: ``gx``: 2-opt / or-opt to convergence after the GA (a labelled variant).
+        dense_max_targets: ``gx``: largest field that gets the dense travel-time matrix.
     """
 
     population: int = 512
@@ -256,6 +265,11 @@ class GAPlanner:
     fitness_power: float = 1.0
     keep_elitism: int = 1
     parent_selection: str | None = None
+    candidates: int = 10
+    local_passes: int = 1
+    seed_noise: float = 0.1
+    polish: bool = False
+    dense_max_targets: int = 2500
     name: str = field(default="ga", init=False)
 
     def __post_init__(self) -> None:
@@ -282,6 +296,16 @@ class GAPlanner:
         ):
             raise ValueError(f"fitness_power must be a positive number, got {power!r}")
         _check_choice(self.operators, "operators", OPERATORS)
+        _check_int(self.candidates, "candidates", 1)
+        _check_int(self.local_passes, "local_passes", 0)
+        _check_int(self.dense_max_targets, "dense_max_targets", 0)
+        noise = self.seed_noise
+        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise <= 1:
+            raise ValueError(f"seed_noise must be a number in [0, 1], got {noise!r}")
+        if not isinstance(self.polish, bool):
+            raise ValueError(f"polish must be True or False, got {self.polish!r}")
+        if self.polish and self.operators != "gx":
+            raise ValueError("polish=True needs operators='gx'")
         plain = self.operators == "pygad"
         if plain and self.mutation not in (None, "random"):
             raise ValueError(
@@ -289,7 +313,14 @@ class GAPlanner:
                 "uses pygad's own 'random' mutation"
             )
         mutation = "random" if plain else self.mutation or "mixed"
-        if not plain:
+        if self.operators == "gx" and self.mutation not in (None, "kick"):
+            raise ValueError(
+                f"mutation={self.mutation!r}: operators='gx' has its own mutation, 'kick' "
+                "(a random candidate 2-opt move, then the improving local passes)"
+            )
+        if self.operators == "gx":
+            mutation = "kick"
+        elif not plain:
             _check_choice(mutation, "mutation", MUTATIONS)
         selection = self.parent_selection or ("sss" if plain else "distinct")
         _check_choice(selection, "parent_selection", PARENT_SELECTIONS)
@@ -302,6 +333,10 @@ class GAPlanner:
             ("keep_elitism", elitism),
             ("mutation_probability", float(p)),
             ("fitness_power", float(power)),
+            ("candidates", int(self.candidates)),
+            ("local_passes", int(self.local_passes)),
+            ("dense_max_targets", int(self.dense_max_targets)),
+            ("seed_noise", float(noise)),
         ):
             object.__setattr__(self, key, value)
 
@@ -321,6 +356,8 @@ class GAPlanner:
         seed = check_seed(seed)
         limit = check_time_limit(time_limit_s, None)
         watch = Stopwatch()
+        if self.operators == "gx" and field.n_targets > 3:
+            return self._plan_long(field, seed, limit, watch)
         times = travel_time_matrix(field)
         start_pos = int(field.target_position[field.start])
         others = np.array([k for k in range(field.n_targets) if k != start_pos], dtype=np.int64)
@@ -442,6 +479,24 @@ class GAPlanner:
             return PlanResult((), watch.wall_s, watch.solver_s, self.name, info)
         tour = (int(field.start), *(int(field.targets[others[g]]) for g in genes))
         info["feasible"] = True
+        return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
+
+    def _plan_long(
+        self, field: Field, seed: int | None, limit: float | None, watch: Stopwatch
+    ) -> PlanResult:
+        from planners.ga_scale import run_long
+
+        deadline = None if limit is None else time.perf_counter() - watch.wall_s + limit
+        seed_seq = np.random.SeedSequence(seed)
+        rng = np.random.default_rng(seed_seq)
+        pygad_seed = int(seed_seq.generate_state(1)[0])
+        with watch.solver():
+            best, extra = run_long(self, field, rng, pygad_seed, deadline, _distinct_parents)
+        info: dict[str, Any] = {"params": self.params, "seed": seed, "pygad_seed": pygad_seed}
+        info.update(extra)
+        valid = best.size == field.n_targets and np.unique(best).size == best.size
+        info["feasible"] = bool(valid)
+        tour = tuple(int(c) for c in field.targets[best]) if valid else ()
         return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
 
 

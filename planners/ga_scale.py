@@ -1,0 +1,246 @@
+"""The GA on long tours: pygad driving greedy edge crossover and candidate-list moves.
+
+Used by :class:`planners.ga.GAPlanner` with ``operators="gx"`` (see ``docs/ga.md``). pygad runs
+the generational loop as in the paper's mode (its population, steady-state selection over
+distinct chromosomes, elitism, ``on_generation`` stop); the operators are ours:
+
+* **seeding**: one nearest-neighbour tour on the candidate lists and ``population - 1``
+  perturbed ones (each step takes the second-nearest unvisited candidate with probability
+  ``seed_noise``), not random permutations, which start hundreds of percent off at 20x20;
+* **crossover**: greedy edge crossover (:func:`planners.ga_ops.gx_crossover`): a child keeps the
+  edges its parents share, then the cheaper of their other edges, and is repaired on the
+  candidate lists where both parents' edges lead to covered targets;
+* **mutation**: with ``mutation_probability`` one random 2-opt move towards a candidate (a kick,
+  worsening or not), then ``local_passes`` sweeps of improving 2-opt / or-opt moves restricted
+  to the candidate lists. ``local_passes=0`` leaves the GA with its seeding, crossover and kick
+  only (the GA's own contribution without any local search).
+* **polish** (off by default, a labelled variant): after the GA, 2-opt / or-opt on the
+  candidate lists to convergence on the best tour; ``info`` reports its gain separately.
+
+The fitness is a pluggable :class:`TourCost` (``make_tour_cost``): today the sum of leg times
+(the paper's motion model); the stop-and-turn model replaces it there without touching the
+operators, which only use leg costs to steer.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+
+from agri_gym.field import Field
+from agri_gym.tour import travel_time_matrix
+from planners import ga_ops as _ga_ops
+from planners.ga_ops import LegCosts
+
+# numba dispatchers: their call signatures are invisible to mypy.
+ga_ops: Any = _ga_ops
+
+
+class TourCost(Protocol):
+    """Cost of many tours at once: rows of target positions, start first; lower is better."""
+
+    unit: str
+
+    def __call__(self, tours: np.ndarray) -> np.ndarray:
+        """One cost per row."""
+        ...
+
+
+class LegSumCost:
+    """The sum of the tour's leg costs, exact: seconds (dense) or metres (above the limit)."""
+
+    def __init__(self, field: Field, legs: LegCosts) -> None:
+        self.field = field
+        self.legs = legs
+        self.unit = "s" if legs.dense.shape[0] else "m"
+
+    def __call__(self, tours: np.ndarray) -> np.ndarray:
+        """Exact leg sums; without a dense matrix, legs off the candidate lists are looked up."""
+        tours = np.ascontiguousarray(tours, dtype=np.int64)
+        if self.legs.dense.shape[0]:
+            out: np.ndarray = ga_ops.proxy_costs(*self.legs.args(), tours)
+            return out
+        a, b = tours[:, :-1].ravel(), tours[:, 1:].ravel()
+        hit = self.legs.cand[a] == b[:, None]
+        in_list = hit.any(axis=1)
+        leg = np.where(in_list, (self.legs.cand_t[a] * hit).sum(axis=1), 0.0)
+        far = np.flatnonzero(~in_list)
+        if far.size:
+            targets = self.field.targets
+            leg[far] = self.field.leg_distances_m(targets[a[far]], targets[b[far]])
+        total: np.ndarray = leg.reshape(tours.shape[0], -1).sum(axis=1)
+        return total
+
+
+def make_tour_cost(field: Field, legs: LegCosts) -> TourCost:
+    """The GA's fitness for ``field`` (the one place to plug another motion model's cost)."""
+    return LegSumCost(field, legs)
+
+
+def leg_costs(field: Field, candidates: int, dense_max_targets: int) -> LegCosts:
+    """Candidate lists, plus the dense travel-time matrix while the field is small enough."""
+    n = field.n_targets
+    k = min(int(candidates), n - 1)
+    cand, cand_d = field.nearest_targets(k)
+    xy = np.array([field.centre_m(int(c)) for c in field.targets], dtype=np.float64)
+    cand = np.ascontiguousarray(cand, dtype=np.int64)
+    if n <= dense_max_targets:
+        dense = np.ascontiguousarray(travel_time_matrix(field), dtype=np.float64)
+        cand_t = np.ascontiguousarray(np.take_along_axis(dense, cand, axis=1))
+        return LegCosts(dense, cand, cand_t, xy, 1.0)
+    # Metres throughout: the proxy ranks legs; a planner never converts them to seconds.
+    return LegCosts(np.zeros((0, 0)), cand, np.ascontiguousarray(cand_d, np.float64), xy, 1.0)
+
+
+class _Best:
+    def __init__(self) -> None:
+        self.cost = np.inf
+        self.tour: np.ndarray | None = None
+        self.generation = 0
+        self.best_generation = 0
+        self.moves = 0
+
+
+def run_long(
+    params: Any,
+    field: Field,
+    rng: np.random.Generator,
+    pygad_seed: int,
+    deadline: float | None,
+    select: Callable[[np.ndarray, np.ndarray, int], tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Run the long-tour GA; returns the best tour (target positions, start first) and info."""
+    import pygad
+
+    t_setup = time.perf_counter()
+    legs = leg_costs(field, params.candidates, params.dense_max_targets)
+    cost = make_tour_cost(field, legs)
+    n = field.n_targets
+    start_pos = int(field.target_position[field.start])
+    pop = params.population
+    draws = rng.random((pop, n))
+    draws[0] = 1.0  # row 0: the plain nearest-neighbour tour
+    seeds = ga_ops.nn_tours(*legs.args(), start_pos, draws, params.seed_noise)
+    seed_costs = cost(seeds)
+    best = _Best()
+    k0 = int(np.argmin(seed_costs))
+    best.cost, best.tour = float(seed_costs[k0]), seeds[k0].copy()
+    info: dict[str, Any] = {
+        "seeding": (
+            f"nearest-neighbour on {legs.cand.shape[1]} candidates: 1 plain, {pop - 1} "
+            f"perturbed (second-nearest with p={params.seed_noise})"
+        ),
+        "fitness": f"leg-sum ({cost.unit}, {'dense' if legs.dense.shape[0] else 'sparse'})",
+        "nn_cost": float(seed_costs[0]),
+        "seed_best_cost": best.cost,
+        "setup_s": time.perf_counter() - t_setup,
+    }
+    # Genes are target positions without the start, so pygad sees permutations as in the
+    # paper's mode; kernels see whole tours.
+    others = np.array([k for k in range(n) if k != start_pos], dtype=np.int64)
+    gene_of = np.full(n, -1, dtype=np.int64)
+    gene_of[others] = np.arange(others.size)
+
+    def tours_of(genes: np.ndarray) -> np.ndarray:
+        g = np.asarray(genes, dtype=np.int64)
+        return np.concatenate([np.full((g.shape[0], 1), start_pos), others[g]], axis=1)
+
+    def genes_of(tours: np.ndarray) -> np.ndarray:
+        out: np.ndarray = gene_of[tours[:, 1:]]
+        return out
+
+    power = params.fitness_power
+
+    def fitness(_ga: Any, solutions: np.ndarray, _idx: Any) -> np.ndarray:
+        tours = tours_of(solutions)
+        c = cost(tours)
+        k = int(np.argmin(c))
+        if c[k] < best.cost - 1e-12:
+            best.cost, best.tour = float(c[k]), tours[k].copy()
+            best.best_generation = best.generation
+        return np.asarray((1.0 / c) ** power, dtype=float)
+
+    def crossover(parents: np.ndarray, size: tuple[int, int], _ga: Any) -> np.ndarray:
+        par = tours_of(parents)
+        k = par.shape[0]
+        a = rng.integers(0, k, size=size[0])
+        b = (a + rng.integers(1, max(k, 2), size=size[0])) % k if k > 1 else a
+        return genes_of(ga_ops.gx_crossover(*legs.args(), par, par, a, b))
+
+    def mutate(offspring: np.ndarray, _ga: Any) -> np.ndarray:
+        tours = tours_of(offspring)
+        rows = np.arange(tours.shape[0])
+        kicks = np.full((rows.size, 2), -1, dtype=np.int64)
+        hit = rng.random(rows.size) < params.mutation_probability
+        kicks[hit, 0] = rng.integers(0, legs.cand.shape[1], size=int(hit.sum()))
+        kicks[hit, 1] = rng.integers(0, n, size=int(hit.sum()))
+        order = rng.permuted(np.tile(np.arange(n, dtype=np.int64), (rows.size, 1)), axis=1)
+        made = ga_ops.local_moves(*legs.args(), tours, rows, order, kicks, params.local_passes)
+        best.moves += int(made.sum())
+        return genes_of(tours)
+
+    last = [time.perf_counter()]
+
+    def on_generation(_ga: Any) -> str | None:
+        best.generation += 1
+        now = time.perf_counter()
+        step, last[0] = now - last[0], now
+        if deadline is not None and now + step >= deadline:
+            return "stop"
+        return None
+
+    generations_run = 0
+    # The set-up (candidate lists, dense matrix, seeding) may already have used the budget.
+    if deadline is None or time.perf_counter() + 2 * info["setup_s"] / 3 < deadline:
+        ga = pygad.GA(
+            num_generations=params.generations,
+            num_parents_mating=params.parents,
+            fitness_func=fitness,
+            fitness_batch_size=pop,
+            initial_population=genes_of(seeds),
+            gene_type=int,
+            parent_selection_type=lambda fit, k, g: select(fit, np.asarray(g.population), k),
+            keep_elitism=params.keep_elitism,
+            crossover_type=crossover,
+            mutation_type=mutate,
+            on_generation=on_generation,
+            random_seed=pygad_seed,
+            suppress_warnings=True,
+        )
+        last[0] = time.perf_counter()
+        ga.run()
+        generations_run = int(ga.generations_completed)
+    info.update(
+        generations_run=generations_run,
+        best_generation=best.best_generation,
+        improving_moves=best.moves,
+        stopped_by_time_limit=generations_run < params.generations,
+        ga_cost=best.cost,
+        pygad_version=str(pygad.__version__),
+    )
+    tour = np.array(best.tour, dtype=np.int64)
+    if params.polish:
+        t0 = time.perf_counter()
+        tour = polish(legs, tour, rng, deadline)
+        polished = float(cost(tour[None, :])[0])
+        info.update(polish_s=time.perf_counter() - t0, polished_cost=polished)
+    return tour, info
+
+
+def polish(
+    legs: LegCosts, tour: np.ndarray, rng: np.random.Generator, deadline: float | None
+) -> np.ndarray:
+    """2-opt / or-opt on the candidate lists until no move improves (or the deadline)."""
+    tours = tour[None, :].copy()
+    rows = np.zeros(1, dtype=np.int64)
+    kicks = np.full((1, 2), -1, dtype=np.int64)
+    n = tours.shape[1]
+    while deadline is None or time.perf_counter() < deadline:
+        order = rng.permutation(n)[None, :].astype(np.int64)
+        if int(ga_ops.local_moves(*legs.args(), tours, rows, order, kicks, 1)[0]) == 0:
+            break
+    out: np.ndarray = tours[0]
+    return out
