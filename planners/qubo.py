@@ -95,6 +95,7 @@ if TYPE_CHECKING:
 __all__ = [
     "BACKENDS",
     "DEFAULT_TIME_LIMIT_S",
+    "DIRECT_MAX_TARGETS",
     "MAX_TARGETS",
     "PENALTIES",
     "AmplifyCloudError",
@@ -114,6 +115,8 @@ __all__ = [
 DEFAULT_TIME_LIMIT_S = 0.1
 #: Largest number of targets the formulation accepts (12x12: 20,449 variables, 5.8 M terms).
 MAX_TARGETS = 144
+#: Above this many targets ``QuboPlanner`` plans by the decomposition (10x10 stays direct).
+DIRECT_MAX_TARGETS = 100
 BACKENDS = ("auto", "local", "amplify-ae")
 PENALTIES = ("shifted", "paper", "max-t")
 
@@ -285,7 +288,8 @@ class QuboFormulation:
         field: the field.
         penalty: the resolved weights.
         model: the Amplify ``Model`` (objective ``A * H_dist``, one-hot constraints weighted
-            ``lambda``).
+            ``lambda``); ``None`` when built for the engine's direct arrays only
+            (:meth:`engine_problem`).
         variables: the ``(m, m)`` Amplify ``PolyArray``; row ``r`` is step ``r + 1``.
         cells: target cell (row-major index) of each column, the start left out.
         times: ``(n, n)`` travel times, indexed like ``field.targets``.
@@ -294,8 +298,8 @@ class QuboFormulation:
 
     field: Field
     penalty: Penalty
-    model: amplify.Model
-    variables: amplify.PolyArray
+    model: amplify.Model | None
+    variables: amplify.PolyArray | None
     cells: tuple[int, ...]
     times: np.ndarray
     build_time_s: float
@@ -314,13 +318,38 @@ class QuboFormulation:
         """``A * m * c``: a feasible tour's energy plus this is ``A`` times its flight time."""
         return self.penalty.a * self.size * self.penalty.shift_s
 
+    def _amplify(self) -> tuple[amplify.Model, amplify.PolyArray]:
+        if self.model is None or self.variables is None:
+            raise ValueError("this formulation was built without its Amplify model")
+        return self.model, self.variables
+
+    def engine_problem(self) -> Any:
+        """The same QUBO as the engine's arrays (one permutation block), no Amplify model.
+
+        Variable ``r * m + c`` is step ``r + 1`` at ``cells[c]``, as in :meth:`penalty_qubo`;
+        a permutation's energy equals the Amplify objective ``A * (L - m c)``.
+        """
+        from planners.decompose.subqubo import BlockCosts, engine_problem
+
+        n = self.times.shape[0]
+        start = int(self.field.target_position[self.field.start])
+        others = np.array([k for k in range(n) if k != start], dtype=np.int64)
+        shifted = self.times - self.penalty.shift_s
+        np.fill_diagonal(shifted, 0.0)
+        a = self.penalty.a
+        costs = BlockCosts(
+            a * shifted[np.ix_(others, others)], a * shifted[start, others], np.zeros(others.size)
+        )
+        return engine_problem([costs])[0]
+
     def penalty_qubo(self) -> PenaltyQubo:
         """Export Amplify's own penalty QUBO (``Model.to_unconstrained_poly``) as arrays."""
+        model, _ = self._amplify()
         m2 = self.num_variables
         if m2 == 0:
             empty = np.zeros(0, dtype=np.int64)
             return PenaltyQubo(0, np.zeros(0), empty, empty, np.zeros(0), 0.0)
-        poly = self.model.to_unconstrained_poly()
+        poly = model.to_unconstrained_poly()
         lookup = self._id_lookup()
         terms = poly.as_dict()
         offset = float(terms.pop((), 0.0))
@@ -351,7 +380,7 @@ class QuboFormulation:
 
     def _id_lookup(self) -> np.ndarray:
         """Array mapping an Amplify variable id to its flat index ``r * m + c``."""
-        flat = self.variables.ravel()
+        flat = self._amplify()[1].ravel()
         ids = np.fromiter(
             (flat[k].as_variable().id for k in range(self.num_variables)), dtype=np.int64
         )
@@ -361,7 +390,7 @@ class QuboFormulation:
 
     def decode_values(self, values: Any) -> np.ndarray:
         """An Amplify solution's ``values`` as the ``(m, m)`` 0/1 assignment."""
-        return np.rint(np.asarray(self.variables.evaluate(values), dtype=np.float64)).astype(
+        return np.rint(np.asarray(self._amplify()[1].evaluate(values), dtype=np.float64)).astype(
             np.int8
         )
 
@@ -371,9 +400,16 @@ class QuboFormulation:
 
 
 def build_formulation(
-    field: Field, penalty: object = "shifted", *, max_targets: int = MAX_TARGETS
+    field: Field,
+    penalty: object = "shifted",
+    *,
+    max_targets: int = MAX_TARGETS,
+    build_model: bool = True,
 ) -> QuboFormulation:
     """Build the paper's QUBO (off-by-one fixed, start fixed) as an Amplify model.
+
+    ``build_model=False`` skips the Amplify model (0.7 s at 10x10) for callers that solve
+    :meth:`QuboFormulation.engine_problem` with the local engine.
 
     Raises:
         ValueError: not a Field, a bad penalty, or more than ``max_targets`` targets.
@@ -403,6 +439,10 @@ def build_formulation(
 
     shifted = times - pen.shift_s
     np.fill_diagonal(shifted, 0.0)
+    if not build_model:
+        return QuboFormulation(
+            field, pen, None, None, cells, times, build_time_s=time.perf_counter() - t0
+        )
     gen = VariableGenerator()
     q = gen.array("Binary", shape=(m, m))
     model = Model()
@@ -515,6 +555,14 @@ class QuboPlanner:
             (labelled ``info["repaired"]``) instead of reporting no tour.
         max_targets: size limit of the formulation (see :data:`MAX_TARGETS`).
         seed: default seed of the local engine (the paper's SA seed 25).
+        direct_max_targets: fields with more targets are planned by the decomposition
+            (:mod:`planners.decompose`); their default budget is
+            :func:`planners.decompose.default_budget_s`.
+        fast_path: with the local engine, hand it the QUBO's arrays directly
+            (:meth:`QuboFormulation.engine_problem`) instead of the Amplify model; the search
+            and the QUBO are the same, only Amplify's conversion (seconds at 10x10) is skipped.
+        decompose: :class:`planners.decompose.DecomposeSettings` fields, as a dict.
+        polish: ``"2opt"``: the decomposition's classical variant (labelled; default off).
     """
 
     name = "qubo"
@@ -530,6 +578,10 @@ class QuboPlanner:
         repair: bool = False,
         max_targets: int = MAX_TARGETS,
         seed: int | None = 25,
+        direct_max_targets: int = DIRECT_MAX_TARGETS,
+        fast_path: bool = True,
+        decompose: dict[str, Any] | None = None,
+        polish: str | None = None,
     ) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; use one of {', '.join(BACKENDS)}")
@@ -552,6 +604,13 @@ class QuboPlanner:
         self.repair = repair
         self.max_targets = _check_positive_int(max_targets, "max_targets")
         self.seed = check_seed(seed)
+        self.direct_max_targets = _check_positive_int(direct_max_targets, "direct_max_targets")
+        if not isinstance(fast_path, bool):
+            raise ValueError(f"fast_path must be a bool, got {fast_path!r}")
+        self.fast_path = fast_path
+        self.decompose = dict(decompose or {})
+        self.polish = polish
+        self._decompose_settings()  # a bad setting fails here, not at the first plan()
 
     def _client(self, backend: str, limit_s: float, seed: int | None) -> Any:
         if backend == "local":
@@ -596,19 +655,28 @@ class QuboPlanner:
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:
-        """Build the QUBO, solve it with the backend, decode the best feasible sample."""
-        import amplify
+        """Build the QUBO, solve it with the backend, decode the best feasible sample.
 
+        Fields with more than ``direct_max_targets`` targets go to the decomposition
+        (:mod:`planners.decompose`), every step of which is a QUBO solved by the same client.
+        """
         watch = Stopwatch()
         seed = check_seed(seed) if seed is not None else self.seed
-        limit = _limit(time_limit_s, self.time_limit_s)
         backend = _resolve_backend(self.backend, self.token)
-        form = build_formulation(field, self.penalty, max_targets=self.max_targets)
+        if isinstance(field, Field) and field.n_targets > self.direct_max_targets:
+            return self._plan_decomposed(field, seed, time_limit_s, backend, watch)
+        limit = _limit(time_limit_s, self.time_limit_s)
+        direct = backend == "local" and self.fast_path
+        form = build_formulation(
+            field, self.penalty, max_targets=self.max_targets, build_model=not direct
+        )
         params = self._params(backend, form.penalty, limit, seed)
+        params["fast_path"] = direct
         base_info: dict[str, Any] = {
             "params": params,
             "num_variables": form.num_variables,
             "build_time_s": form.build_time_s,
+            "method": "direct",
         }
         if form.size == 0:
             return PlanResult(
@@ -618,12 +686,16 @@ class QuboPlanner:
                 self.name,
                 {**base_info, "feasible": True, "repaired": False},
             )
+        if direct:
+            return self._solve_direct(form, watch, limit, time_limit_s, seed, params, base_info)
+        import amplify
+
         solver_limit = limit if time_limit_s is None else _solver_share(limit, watch.wall_s, form)
         params["solver_time_limit_s"] = solver_limit
         client = self._client(backend, solver_limit, seed)
         t0 = time.perf_counter()
         try:
-            result = amplify.solve(form.model, client, filter_solution=False)
+            result = amplify.solve(form._amplify()[0], client, filter_solution=False)
         except RuntimeError as exc:
             if backend != "amplify-ae":
                 raise
@@ -640,6 +712,90 @@ class QuboPlanner:
         tour, info = select_tour(form, assignments, objectives, repair=self.repair, found_s=found)
         info.update(base_info, solve_call_s=call_s)
         return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
+
+    def _solve_direct(
+        self,
+        form: QuboFormulation,
+        watch: Stopwatch,
+        limit: float,
+        time_limit_s: float | None,
+        seed: int | None,
+        params: dict[str, Any],
+        base_info: dict[str, Any],
+    ) -> PlanResult:
+        """The local engine on the formulation's arrays (no Amplify model conversion)."""
+        t0 = time.perf_counter()
+        problem = form.engine_problem()
+        convert_s = time.perf_counter() - t0
+        if time_limit_s is None:
+            solver_limit = limit
+        else:
+            # What is left after building, less the engine's own table set-up (measured
+            # ~1.5e-7 s per coupling here) and the decoding.
+            reserve = 0.003 + 1.5e-7 * problem.nnz
+            solver_limit = max(0.1 * limit, limit - watch.wall_s - reserve)
+        params["solver_time_limit_s"] = solver_limit
+        client = self._client("local", solver_limit, seed)
+        t1 = time.perf_counter()
+        res = client.solve_problem(problem)
+        call_s = time.perf_counter() - t1
+        m = form.size
+        _, first = np.unique(res.states, axis=0, return_index=True)
+        keep = sorted(first.tolist())
+        assignments = [res.states[i, : m * m].reshape(m, m) for i in keep]
+        objectives = [float(res.energies[i]) for i in keep]
+        found = [float(res.found_s[i]) for i in keep]
+        tour, info = select_tour(form, assignments, objectives, repair=self.repair, found_s=found)
+        info.update(base_info, solve_call_s=call_s, convert_s=convert_s)
+        return PlanResult(tour, watch.wall_s, res.search_s, self.name, info)
+
+    def _plan_decomposed(
+        self,
+        field: Field,
+        seed: int | None,
+        time_limit_s: float | None,
+        backend: str,
+        watch: Stopwatch,
+    ) -> PlanResult:
+        from planners.decompose import AmplifySolver, EngineSolver, decompose, default_budget_s
+
+        budget = check_time_limit(time_limit_s, None) or default_budget_s(field.n_targets)
+        if backend == "local":
+            from planners.engine import warmup
+
+            warmup("dense")  # kernel loading counts against the budget, before it is split
+            solver: Any = EngineSolver(num_replicas=self.num_replicas, device=self.device)
+        else:
+            solver = AmplifySolver(lambda lim, sd: self._client(backend, lim, sd))
+        settings = self._decompose_settings()
+        # The budget is the whole call's; what was spent before the decomposition started is
+        # taken off it.
+        tour, info = decompose(
+            field,
+            solver,
+            time_limit_s=max(1e-3, budget - watch.wall_s),
+            seed=0 if seed is None else seed,
+            settings=settings,
+        )
+        info.update(
+            feasible=True,
+            repaired=False,
+            method="decomposition",
+            params={
+                "backend": backend,
+                "time_limit_s": budget,
+                "seed": seed,
+                "direct_max_targets": self.direct_max_targets,
+                "decompose": settings.as_dict(),
+            },
+        )
+        solver_s = float(info["subproblems"]["solver_s"])
+        return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
+
+    def _decompose_settings(self) -> Any:
+        from planners.decompose import make_settings
+
+        return make_settings(self.decompose, self.polish)
 
 
 #: Seconds per QUBO term that Amplify's model conversion and the client's own conversion take

@@ -204,6 +204,11 @@ class SAPlanner:
         sampler: ``"sa"`` or ``"tabu"`` (peer mode for the benchmark).
         time_limit_s: default budget (``None``: run every read; for Tabu, 0.1 s per read).
         max_targets: size limit of the formulation.
+        direct_max_targets: fields with more targets are planned by the decomposition of
+            :mod:`planners.decompose` with dwave SA as the sub-QUBO solver (the same
+            sub-problems the ``qubo`` planner gives the engine; ``num_reads`` is then per
+            batched call, capped at 8).
+        decompose: :class:`planners.decompose.DecomposeSettings` fields, as a dict.
     """
 
     name = "sa"
@@ -218,6 +223,8 @@ class SAPlanner:
         sampler: str = "sa",
         time_limit_s: float | None = None,
         max_targets: int = MAX_TARGETS,
+        direct_max_targets: int = 100,
+        decompose: dict[str, Any] | None = None,
     ) -> None:
         if sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {sampler!r}; use one of {', '.join(SAMPLERS)}")
@@ -240,6 +247,37 @@ class SAPlanner:
         self.sampler = sampler
         self.time_limit_s = check_time_limit(time_limit_s, None)
         self.max_targets = _positive_int(max_targets, "max_targets")
+        self.direct_max_targets = _positive_int(direct_max_targets, "direct_max_targets")
+        from planners.decompose import make_settings
+
+        self.decompose = dict(decompose or {})
+        make_settings(self.decompose)  # fail at construction on a bad setting
+
+    def _plan_decomposed(self, field: Field, seed: int | None, limit: float | None) -> PlanResult:
+        from planners.decompose import DwaveSASolver, decompose, default_budget_s, make_settings
+
+        watch = Stopwatch()
+        budget = limit if limit is not None else default_budget_s(field.n_targets)
+        settings = make_settings(self.decompose)
+        solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
+        tour, info = decompose(
+            field, solver, time_limit_s=budget, seed=0 if seed is None else seed, settings=settings
+        )
+        info.update(
+            feasible=True,
+            repaired=False,
+            method="decomposition",
+            params={
+                "sampler": "sa",
+                "num_reads_per_call": solver.num_reads,
+                "time_limit_s": budget,
+                "seed": seed,
+                "direct_max_targets": self.direct_max_targets,
+                "decompose": settings.as_dict(),
+            },
+        )
+        solver_s = float(info["subproblems"]["solver_s"])
+        return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
 
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
@@ -248,6 +286,13 @@ class SAPlanner:
         watch = Stopwatch()
         seed = check_seed(seed) if seed is not None else self.seed
         limit = check_time_limit(time_limit_s, self.time_limit_s)
+        if isinstance(field, Field) and field.n_targets > self.direct_max_targets:
+            if self.sampler != "sa":
+                raise ValueError(
+                    f"sampler {self.sampler!r} has no decomposition; fields of more than "
+                    f"{self.direct_max_targets} targets need sampler='sa'"
+                )
+            return self._plan_decomposed(field, seed, limit)
         form = build_formulation(field, self.penalty, max_targets=self.max_targets)
         params: dict[str, Any] = {
             "sampler": self.sampler,

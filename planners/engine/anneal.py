@@ -223,6 +223,27 @@ def random_states(
     return x, perm, hot
 
 
+def start_states(
+    problem: QuboProblem,
+    packed: _Packed,
+    n_rep: int,
+    rng: np.random.Generator,
+    init: NDArray[np.int8] | None,
+) -> tuple[NDArray[np.int8], NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`random_states`, or every replica at ``init`` (a structurally feasible state)."""
+    x, perm, hot = random_states(problem, packed, n_rep, rng)
+    if init is None:
+        return x, perm, hot
+    x[:] = init[None, :]
+    for b, blk in enumerate(problem.blocks):
+        vals = np.where(blk.grid >= 0, init[np.maximum(blk.grid, 0)], 0)
+        off = int(packed.boff[b])
+        perm[:, off : off + blk.size] = np.argmax(vals, axis=1)[None, :]
+    for g, grp in enumerate(problem.groups):
+        hot[:, g] = grp[int(np.argmax(init[grp]))]
+    return x, perm, hot
+
+
 def ladder_from_deltas(
     deltas: NDArray[np.float64], n_temps: int, beta_range: tuple[float, float] | None
 ) -> NDArray[np.float64]:
@@ -258,6 +279,7 @@ def anneal(
     move_mix: tuple[float, float] = (0.1, 0.6),
     max_segment: int | None = None,
     mode: str = "auto",
+    initial_state: NDArray[np.generic] | None = None,
 ) -> EngineResult:
     """Minimise ``problem``'s energy with parallel tempering.
 
@@ -280,6 +302,8 @@ def anneal(
         max_segment: longest run of rows a reversal or shift may change (default: no limit).
         mode: ``"auto"`` (dense row-pair tables when every variable is in a permutation block
             and the tables are small), or ``"field"`` to force maintained local fields.
+        initial_state: optional ``(n,)`` 0/1 state every replica starts from (it must satisfy
+            every native group); the best states returned are then never worse than it.
 
     Raises:
         ValueError: a bad setting (named in the message).
@@ -308,6 +332,13 @@ def anneal(
         nt = _positive_int(num_temps, "num_temps")
     if n_rep % nt:
         raise ValueError(f"num_replicas ({n_rep}) must be a multiple of num_temps ({nt})")
+    init = None
+    if initial_state is not None:
+        init = np.asarray(initial_state).astype(np.int8).ravel()
+        if init.size != problem.n:
+            raise ValueError(f"initial_state has {init.size} values, the problem {problem.n}")
+        if not problem.is_structurally_feasible(init):
+            raise ValueError("initial_state breaks a one-hot group of the problem")
     if mode not in ("auto", "field"):
         raise ValueError(f"mode must be 'auto' or 'field', got {mode!r}")
     from planners.engine.cpu_driver import warmup
@@ -334,14 +365,15 @@ def anneal(
         "max_segment": max_seg,
         "mode": mode,
         "setup_s": setup_s,
+        "warm_start": init is not None,
     }
     if dev == "cpu":
         from planners.engine.cpu_driver import run_cpu
 
-        return run_cpu(problem, packed, settings, beta_range)
+        return run_cpu(problem, packed, settings, beta_range, init)
     from planners.engine.gpu import run_torch
 
-    return run_torch(problem, packed, settings, beta_range)
+    return run_torch(problem, packed, settings, beta_range, init)
 
 
 def finish(
@@ -480,12 +512,8 @@ def dense_tables(problem: QuboProblem, packed: _Packed) -> DenseTables | None:
         h_eff += j @ x1
     hg = np.zeros(int(rm.sum()), dtype=np.float64)
     hg[rgoff[var_row[in_block]] + var_col[in_block]] = h_eff[in_block]
-    if n_rows > 4096:
-        return None  # the dense index below is n_rows^2
     from planners.engine.cpu import fill_dense
 
-    pidx = np.zeros((n_rows, n_rows), dtype=np.int64)
-    pidx[src_rows, packed.rcind] = np.arange(src_rows.size)
     dd = np.zeros(total, dtype=np.float64)
     # Couplings inside one row are skipped: a one-hot row holds a single 1, so they never
     # count in a kept-feasible state, and in a row move their terms cancel exactly.
@@ -504,14 +532,24 @@ def dense_tables(problem: QuboProblem, packed: _Packed) -> DenseTables | None:
             sub.data,
             var_row[idx],
             var_col[idx],
-            pidx,
+            packed.rcptr,
+            packed.rcind,
             doff,
             rm,
             dd,
         )
     else:
         fill_dense(
-            problem.indptr, problem.indices, problem.data, var_row, var_col, pidx, doff, rm, dd
+            problem.indptr,
+            problem.indices,
+            problem.data,
+            var_row,
+            var_col,
+            packed.rcptr,
+            packed.rcind,
+            doff,
+            rm,
+            dd,
         )
     dd, doff = _dedup_blocks(dd, doff, sizes)
     empty = np.zeros(1, dtype=np.float64)

@@ -173,6 +173,30 @@ class EngineClient:
     def __repr__(self) -> str:
         return f"EngineClient({self.parameters.as_dict()})"
 
+    def solve_problem(
+        self, problem: QuboProblem, initial_state: np.ndarray | None = None
+    ) -> EngineResult:
+        """Run the engine with this client's settings on a ready :class:`QuboProblem`.
+
+        The fast path for callers that build the engine's arrays themselves (the path QUBOs of
+        :mod:`planners.qubo` and :mod:`planners.decompose`): the same search that
+        ``amplify.solve(model, client)`` runs, without Amplify's model conversion and the
+        dict export (0.9 s + 2.4 s of a 1 s budget on the 10x10 path QUBO).
+        """
+        self._validate()
+        p = self.parameters
+        return anneal(
+            problem,
+            time_limit_s=p.time_limit_s,
+            num_sweeps=p.num_sweeps,
+            num_replicas=p.num_replicas,
+            num_temps=p.num_temps,
+            seed=p.seed,
+            device=p.device,
+            initial_state=initial_state,
+            **p.options,
+        )
+
     def solve(
         self, objective: Any, constraints: Any | None, dry_run: bool = False
     ) -> EngineClientResult | None:

@@ -857,8 +857,12 @@ def row_pair_mask(indptr, indices, var_row, n_rows):  # type: ignore[no-untyped-
 
 
 @njit(cache=True)
-def fill_dense(indptr, indices, data, var_row, var_col, pidx, doff, rm, dd):  # type: ignore[no-untyped-def]
-    """Scatter the CSR couplings between different block rows into the dense row-pair blocks."""
+def fill_dense(indptr, indices, data, var_row, var_col, rcptr, rcind, doff, rm, dd):  # type: ignore[no-untyped-def]
+    """Scatter the CSR couplings between different block rows into the dense row-pair blocks.
+
+    The row-pair entry ``g -> g2`` is found by binary search in the sorted ``rcind`` of row
+    ``g`` (no ``n_rows^2`` index, so batches of many small blocks stay in the dense mode).
+    """
     for v in range(indptr.shape[0] - 1):
         g = var_row[v]
         c = var_col[v]
@@ -866,4 +870,12 @@ def fill_dense(indptr, indices, data, var_row, var_col, pidx, doff, rm, dd):  # 
             u = indices[p]
             g2 = var_row[u]
             if g2 != g:
-                dd[doff[pidx[g, g2]] + c * rm[g2] + var_col[u]] = data[p]
+                lo = rcptr[g]
+                hi = rcptr[g + 1]
+                while lo < hi:
+                    mid = (lo + hi) >> 1
+                    if rcind[mid] < g2:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                dd[doff[lo] + c * rm[g2] + var_col[u]] = data[p]

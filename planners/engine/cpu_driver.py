@@ -14,7 +14,7 @@ from planners.engine.anneal import (
     dense_tables,
     finish,
     ladder_from_deltas,
-    random_states,
+    start_states,
 )
 from planners.engine.problem import QuboProblem, build_problem
 
@@ -59,6 +59,7 @@ def run_cpu(
     packed: _Packed,
     settings: dict[str, Any],
     beta_range: tuple[float, float] | None,
+    init: np.ndarray | None = None,
 ) -> EngineResult:
     """Parallel tempering on the numba kernels (dense row-pair mode when it applies)."""
     from planners.engine import cpu
@@ -74,7 +75,7 @@ def run_cpu(
     n_rep = int(settings["num_replicas"])
     nt = int(settings["num_temps"])
     rng = np.random.default_rng(int(settings["seed"]))
-    x, perm, hot = random_states(problem, packed, n_rep, rng)
+    x, perm, hot = start_states(problem, packed, n_rep, rng, init)
     seeds = rng.integers(0, 2**63 - 1, size=n_rep + 2, dtype=np.int64).astype(np.uint64)
     rep_rng = seeds[:n_rep].copy()
     ex_rng = seeds[n_rep : n_rep + 1].copy()

@@ -32,7 +32,7 @@ from planners.engine.anneal import (
     dense_tables,
     finish,
     ladder_from_deltas,
-    random_states,
+    start_states,
 )
 from planners.engine.problem import QuboProblem
 
@@ -53,6 +53,7 @@ def run_torch(
     packed: _Packed,
     settings: dict[str, Any],
     beta_range: tuple[float, float] | None,
+    init: np.ndarray | None = None,
 ) -> EngineResult:
     """Parallel tempering with torch tensors on ``settings["device"]`` (``torch``/``cuda``)."""
     import torch
@@ -65,7 +66,7 @@ def run_torch(
     nt = int(settings["num_temps"])
     seed = int(settings["seed"])
     rng = np.random.default_rng(seed)
-    x_np, perm_np, hot_np = random_states(problem, packed, n_rep, rng)
+    x_np, perm_np, hot_np = start_states(problem, packed, n_rep, rng, init)
     gen = torch.Generator(device=device)
     gen.manual_seed(seed)
     tables = dense_tables(problem, packed) if settings.get("mode", "auto") != "field" else None

@@ -44,8 +44,9 @@ class PermBlock:
     Attributes:
         grid: ``(m, m)`` variable index of row ``r``, column ``c``; -1 where the model has no
             variable (that assignment is forbidden).
-        row_groups: index (in the input group list) of the group that is row ``r``.
-        col_groups: index of the group that is column ``c``.
+        row_groups: index (in the input group list) of the group that is row ``r``; -1 for a
+            block declared directly (``build_problem(permutation_blocks=...)``).
+        col_groups: index of the group that is column ``c`` (-1 likewise).
     """
 
     grid: IntArray
@@ -142,6 +143,7 @@ def build_problem(
     quadratic: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
     one_hot: Sequence[ArrayLike] = (),
     one_hot_weights: Sequence[float] | None = None,
+    permutation_blocks: Sequence[ArrayLike] = (),
 ) -> QuboProblem:
     """Build a :class:`QuboProblem` from coefficient arrays and one-hot groups.
 
@@ -154,6 +156,11 @@ def build_problem(
         one_hot: groups of variable indices that must hold exactly one 1.
         one_hot_weights: penalty weight of each group, used only for a group whose overlap
             structure cannot be kept by moves (default 1, like Amplify's own default).
+        permutation_blocks: ``(m, m)`` grids of variable indices declared to be permutation
+            matrices (every row and every column one-hot), taken as blocks as they are: the
+            structure search over ``one_hot`` groups costs Python work per group, which a
+            caller that builds hundreds of small path QUBOs at once already knows the answer
+            to. Their variables may not appear in ``one_hot``.
 
     Raises:
         ValueError: bad sizes, out-of-range indices, empty or repeated-variable groups.
@@ -198,9 +205,11 @@ def build_problem(
     if len(weights) != len(groups):
         raise ValueError("one_hot_weights must have one weight per group")
 
+    declared = _declared_blocks(permutation_blocks, groups, n)
     fixed_vals = np.full(n, -1, dtype=np.int8)
     reduced, orig = _presolve_groups(groups, fixed_vals)
     blocks, one_way, pen_reduced = _classify_groups(n, reduced)
+    blocks = declared + blocks
     penalized = [orig[k] for k in pen_reduced]
     # Groups that cannot be kept by moves become weight * (sum x - 1)^2
     #   = weight * (2 sum_{a<b} x_a x_b - sum x_a + 1), over their full variable list.
@@ -244,6 +253,31 @@ def build_problem(
         fixed=fixed,
         fixed_values=fixed_vals[fixed].astype(np.int8),
     )
+
+
+def _declared_blocks(grids: Sequence[ArrayLike], groups: list[IntArray], n: int) -> list[PermBlock]:
+    """Validate caller-declared permutation blocks (full square grids, disjoint variables)."""
+    out: list[PermBlock] = []
+    seen = np.zeros(n, dtype=bool)
+    for g in groups:
+        seen[g] = True
+    for k, raw in enumerate(grids):
+        grid = np.asarray(raw)
+        if grid.ndim != 2 or grid.shape[0] != grid.shape[1] or grid.shape[0] == 0:
+            raise ValueError(f"permutation block {k} must be a non-empty square grid")
+        if not np.issubdtype(grid.dtype, np.integer):
+            raise ValueError(f"permutation block {k} must hold integer variable indices")
+        grid = grid.astype(np.int64)
+        flat = grid.ravel()
+        _check_range(flat, n, f"permutation block {k}")
+        if np.any(seen[flat]) or np.unique(flat).size != flat.size:
+            raise ValueError(
+                f"permutation block {k} shares a variable with another block or one-hot group"
+            )
+        seen[flat] = True
+        none = np.full(grid.shape[0], -1, dtype=np.int64)
+        out.append(PermBlock(grid=grid, row_groups=none, col_groups=none.copy()))
+    return out
 
 
 def _presolve_groups(

@@ -1,0 +1,166 @@
+"""The decomposition: its sub-QUBOs, its solvers, the never-worse windows, info, limits."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+import planners
+from agri_gym import Field, score_tour
+from planners.decompose import (
+    AmplifySolver,
+    DecomposeSettings,
+    DwaveSASolver,
+    EngineSolver,
+    PathCost,
+    SubPath,
+    decompose,
+)
+from planners.decompose.solvers import order_costs
+from planners.decompose.subqubo import block_costs, engine_problem
+
+
+def _brute(sub: SubPath, pair, turn=None) -> float:  # type: ignore[no-untyped-def]
+    best = np.inf
+    for perm in itertools.permutations(range(sub.size)):
+        seq = [v for v in (sub.head,) if v >= 0] + sub.items[list(perm)].tolist()
+        seq += [v for v in (sub.tail,) if v >= 0]
+        s = np.asarray(seq)
+        c = float(pair(s[:-1], s[1:]).sum())
+        if turn is not None:
+            c += float(np.sum(turn(s[:-2], s[1:-1], s[2:])))
+        best = min(best, c)
+    return best
+
+
+def test_engine_problem_energy_is_the_path_cost() -> None:
+    field = Field.rectangle(3, 4)
+    cost = PathCost(field)
+    sub = SubPath(np.array([1, 2, 5, 6, 9]), head=0, tail=10)
+    bc = block_costs(sub, cost.pairs)
+    problem, offsets = engine_problem([bc])
+    k = sub.size
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        order = rng.permutation(k)
+        x = np.zeros(problem.n)
+        x[offsets[0] + np.arange(k) * k + order] = 1
+        seq = [0, *sub.items[order].tolist(), 10]
+        assert problem.energy(x)[0] == pytest.approx(cost.path(seq))
+        assert order_costs(bc, order[None, :])[0] == pytest.approx(cost.path(seq))
+
+
+def test_batched_engine_call_solves_every_block_optimally() -> None:
+    field = Field.from_ascii("......\n..#...\n......\n......")
+    cost = PathCost(field)
+    subs = [
+        SubPath(np.array([1, 2, 3, 4]), head=0, tail=5),
+        SubPath(np.array([13, 14, 15]), head=12),
+    ]
+    costs = [block_costs(s, cost.pairs) for s in subs]
+    res = EngineSolver(num_replicas=4).solve(subs, costs, time_limit_s=0.2, seed=1)
+    assert res.num_variables == 16 + 9
+    for sub, c in zip(subs, res.costs, strict=True):
+        assert c == pytest.approx(_brute(sub, cost.pairs))
+
+
+def test_amplify_solver_takes_degree_3_turn_terms() -> None:
+    field = Field.rectangle(3, 3)
+    cost = PathCost(field)
+    cells = np.asarray(field.targets)
+
+    def turn(a, b, c):  # type: ignore[no-untyped-def]
+        # 2 s for every change of heading (a made-up turn model).
+        ra, ca = np.divmod(cells[a], 3)
+        rb, cb = np.divmod(cells[b], 3)
+        rc, cc = np.divmod(cells[c], 3)
+        cross = (rb - ra) * (cc - cb) - (cb - ca) * (rc - rb)
+        return np.where(cross != 0, 2.0, 0.0)
+
+    sub = SubPath(np.array([1, 2, 3, 4]), head=0)
+    costs = [block_costs(sub, cost.pairs)]
+
+    solver = AmplifySolver(lambda lim, sd: planners.engine_client(time_limit_s=lim, seed=sd))
+    cost_t = PathCost(field, turn)
+
+    def full(s, orders):  # type: ignore[no-untyped-def]
+        return np.array([cost_t.path([0, *s.items[o].tolist()]) for o in orders])
+
+    res = solver.solve([sub], costs, time_limit_s=0.3, seed=0, turn=turn, path_cost=full)
+    assert res.orders[0] is not None
+    assert res.costs[0] == pytest.approx(_brute(sub, cost.pairs, turn))
+
+
+def test_quadratic_solvers_refuse_turn_terms() -> None:
+    field = Field.rectangle(2, 3)
+    sub = SubPath(np.array([1, 2]), head=0)
+    costs = [block_costs(sub, PathCost(field).pairs)]
+    for solver in (EngineSolver(), DwaveSASolver()):
+        with pytest.raises(ValueError, match="quadratic|turn"):
+            solver.solve([sub], costs, time_limit_s=0.1, seed=0, turn=lambda a, b, c: a * 0.0)
+
+
+@pytest.mark.parametrize("solver", [EngineSolver(num_replicas=4), DwaveSASolver(num_reads=2)])
+def test_decompose_tour_is_valid_and_windows_never_worsen(solver) -> None:  # type: ignore[no-untyped-def]
+    field = Field.from_ascii(
+        "\n".join(
+            "".join("#" if (r * 7 + c * 3) % 23 == 0 else "." for c in range(14)) for r in range(12)
+        )
+    )
+    tour, info = decompose(field, solver, time_limit_s=1.5, seed=2)
+    score = score_tour(field, tour)
+    assert score.valid
+    assert info["final_cost_s"] <= info["construct_cost_s"] + 1e-9
+    assert info["final_cost_s"] == pytest.approx(score.flight_time_s)
+    for key in ("calls", "subproblems", "vars_per_qubo_max", "solver_s", "rest_s", "stages"):
+        assert key in info["subproblems"]
+    assert info["subproblems"]["vars_per_qubo_max"] <= 25 * 25
+    assert info["subproblems"]["subproblems"] >= 2
+    for r in info["rounds"]:
+        assert r["gain_s"] >= 0.0
+
+
+def test_settings_are_checked() -> None:
+    with pytest.raises(ValueError, match="polish"):
+        DecomposeSettings(polish="3opt")
+    with pytest.raises(ValueError, match="unknown decompose"):
+        planners.make("qubo", decompose={"tiles": 3})
+    with pytest.raises(ValueError, match="window"):
+        DecomposeSettings(window=1)
+
+
+def test_qubo_planner_decomposes_above_its_direct_limit() -> None:
+    field = Field.rectangle(12, 12)
+    result = planners.make("qubo", backend="local").plan(field, seed=0, time_limit_s=1.5)
+    assert result.info["method"] == "decomposition"
+    assert score_tour(field, result.tour).valid
+    assert result.info["feasible"]
+
+
+def test_polish_variant_is_labelled() -> None:
+    field = Field.rectangle(11, 11)
+    r = planners.make("qubo", backend="local", polish="2opt").plan(field, seed=0, time_limit_s=1.0)
+    assert r.info["settings"]["polish"] == "2opt"
+    assert r.info["polish_gain_s"] >= 0.0
+    assert score_tour(field, r.tour).valid
+
+
+def _irregular(n: int) -> Field:
+    from agri_gym.generators import scale_suite
+
+    return next(f for f in scale_suite((n,)) if f.name == f"irregular-{n}x{n}")
+
+
+@pytest.mark.parametrize("n, limit", [(20, 2.0), pytest.param(50, 8.0, marks=pytest.mark.slow)])
+def test_time_limit_is_honoured(n: int, limit: float) -> None:
+    field = _irregular(n)
+    field.nearest_targets(24)  # the field's own candidate lists are built before planning
+    from planners.engine import warmup
+
+    warmup("dense")
+    for name in ("qubo", "sa"):
+        r = planners.make(name).plan(field, seed=0, time_limit_s=limit)
+        assert r.wall_time_s <= 1.1 * limit, (name, r.wall_time_s)
+        assert score_tour(field, r.tour).valid
