@@ -98,7 +98,7 @@ def test_quadratic_solvers_refuse_turn_terms() -> None:
     sub = SubPath(np.array([1, 2]), head=0)
     costs = [block_costs(sub, PathCost(field).pairs)]
     for solver in (EngineSolver(), DwaveSASolver()):
-        with pytest.raises(ValueError, match="quadratic|turn"):
+        with pytest.raises(ValueError, match=r"quadratic|turn"):
             solver.solve([sub], costs, time_limit_s=0.1, seed=0, turn=lambda a, b, c: a * 0.0)
 
 

@@ -373,3 +373,27 @@ def test_bad_problem_input() -> None:
     q = amplify.VariableGenerator().array("Binary", 3)
     with pytest.raises(ValueError, match="degree"):
         problem_from_amplify(q[0] * q[1] * q[2], None)
+
+
+def test_declared_permutation_blocks_and_warm_start() -> None:
+    from planners.engine import anneal, build_problem
+
+    # Two independent 3x3 permutation blocks declared directly; linear costs pick a column.
+    h = np.zeros(18)
+    best_cols = ([2, 0, 1], [1, 2, 0])
+    for b, cols in enumerate(best_cols):
+        for r, c in enumerate(cols):
+            h[9 * b + 3 * r + c] = -1.0
+    grids = [np.arange(9).reshape(3, 3), 9 + np.arange(9).reshape(3, 3)]
+    problem = build_problem(18, linear=(np.arange(18), h), permutation_blocks=grids)
+    assert len(problem.blocks) == 2 and problem.free.size == 0
+    init = np.zeros(18, dtype=np.int8)
+    for g in grids:
+        init[g[np.arange(3), np.arange(3)]] = 1
+    res = anneal(problem, num_sweeps=50, num_replicas=2, seed=0, device="cpu", initial_state=init)
+    assert res.best_energy == pytest.approx(-6.0)
+    assert res.params["warm_start"] is True
+    with pytest.raises(ValueError, match="one-hot"):
+        anneal(problem, num_sweeps=5, device="cpu", initial_state=np.ones(18))
+    with pytest.raises(ValueError, match="shares a variable"):
+        build_problem(9, permutation_blocks=[np.arange(9).reshape(3, 3)], one_hot=[[0, 1]])

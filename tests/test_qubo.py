@@ -404,8 +404,32 @@ def test_too_large_field_is_refused_with_the_reason() -> None:
     assert big.n_targets > MAX_TARGETS
     with pytest.raises(ValueError, match=r"at most 144.*\(n-1\)\^2 = 28,224"):
         build_formulation(big)
+    # The planner decomposes big fields; forced to plan them directly it refuses the same way.
     with pytest.raises(ValueError, match="at most 144"):
-        QuboPlanner(backend="local").plan(big)
+        QuboPlanner(backend="local", direct_max_targets=1000).plan(big)
+
+
+def test_fast_path_is_the_same_qubo_as_the_amplify_model() -> None:
+    import amplify
+
+    field = Field.from_ascii("S...\n.#..\n....")
+    form = build_formulation(field)
+    problem = form.engine_problem()
+    qubo = form.penalty_qubo()
+    rng = np.random.default_rng(0)
+    m = form.size
+    for _ in range(5):
+        x = np.zeros((m, m))
+        x[np.arange(m), rng.permutation(m)] = 1
+        # Feasible states: the engine's energy is the Amplify objective (penalty zero).
+        assert problem.energy(x.ravel())[0] == pytest.approx(qubo.energies(x.ravel())[0])
+    fast = QuboPlanner(backend="local").plan(field, seed=1, time_limit_s=0.5)
+    slow = QuboPlanner(backend="local", fast_path=False).plan(field, seed=1, time_limit_s=0.5)
+    assert fast.info["params"]["fast_path"] and not slow.info["params"]["fast_path"]
+    assert score_tour(field, fast.tour).flight_time_s == pytest.approx(
+        score_tour(field, slow.tour).flight_time_s
+    )
+    del amplify
 
 
 def test_amplify_ae_without_token(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -132,4 +132,17 @@ def test_bad_plan_arguments() -> None:
     with pytest.raises(ValueError, match="time_limit_s"):
         planner.plan(RING, time_limit_s=-1.0)
     with pytest.raises(ValueError, match="at most 144"):
-        planner.plan(Field.rectangle(13, 13))
+        SAPlanner(num_reads=5, direct_max_targets=1000).plan(Field.rectangle(13, 13))
+    with pytest.raises(ValueError, match="no decomposition"):
+        SAPlanner(sampler="tabu").plan(Field.rectangle(13, 13))
+
+
+def test_sa_decomposes_big_fields_on_the_same_subproblems() -> None:
+    from agri_gym import score_tour
+
+    field = Field.rectangle(12, 12)
+    result = SAPlanner().plan(field, seed=0, time_limit_s=1.5)
+    assert result.info["method"] == "decomposition"
+    assert result.info["solver"] == "dwave-sa"
+    assert score_tour(field, result.tour).valid
+    assert result.wall_time_s <= 1.1 * 1.5
