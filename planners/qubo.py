@@ -730,9 +730,10 @@ class QuboPlanner:
         if time_limit_s is None:
             solver_limit = limit
         else:
-            # What is left after building, less the engine's own table set-up (measured
-            # ~1.5e-7 s per coupling here) and the decoding.
-            reserve = 0.003 + 1.5e-7 * problem.nnz
+            # What is left after building, less the engine's own set-up outside its search
+            # (packing, dense tables, final energies: ~0.15 s for the 1.9 M couplings of 10x10
+            # on the loaded 2-core box, i.e. ~8e-8 s a coupling) and the decoding.
+            reserve = 0.003 + 8e-8 * problem.nnz
             solver_limit = max(0.1 * limit, limit - watch.wall_s - reserve)
         params["solver_time_limit_s"] = solver_limit
         client = self._client("local", solver_limit, seed)

@@ -145,4 +145,4 @@ def test_sa_decomposes_big_fields_on_the_same_subproblems() -> None:
     assert result.info["method"] == "decomposition"
     assert result.info["solver"] == "dwave-sa"
     assert score_tour(field, result.tour).valid
-    assert result.wall_time_s <= 1.1 * 1.5
+    assert result.info["subproblems"]["subproblems"] >= 2

@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from agri_gym import Field
 from planners.decompose.solvers import BatchResult, SubSolver, order_costs
-from planners.decompose.subqubo import PathCost, SubPath, TurnCost, block_costs
+from planners.decompose.subqubo import BlockCosts, PathCost, SubPath, TurnCost, block_costs
 
 __all__ = ["DecomposeSettings", "decompose", "default_budget_s", "make_settings"]
 
@@ -63,6 +63,8 @@ class DecomposeSettings:
         window_step: growth of ``k`` after a cycle without improvement.
         construct_share: share of the budget for the construction.
         round_s: longest search of one window round.
+        pair_segment: length of each segment of a two-segment window (0: none); see
+            :mod:`planners.decompose.pairs`.
         polish: ``None`` or ``"2opt"`` (classical, labelled; off by default).
     """
 
@@ -73,6 +75,7 @@ class DecomposeSettings:
     window_step: int = 4
     construct_share: float = 0.3
     round_s: float = 1.0
+    pair_segment: int = 5
     polish: str | None = None
 
     def __post_init__(self) -> None:
@@ -217,8 +220,16 @@ class _Run:
     def seed(self) -> int:
         return int(self.rng.integers(0, 2**31 - 1))
 
-    def call(self, stage: str, subs: list[SubPath], pair: Any, limit_s: float) -> BatchResult:
-        costs = [block_costs(s, pair) for s in subs]
+    def call(
+        self,
+        stage: str,
+        subs: list[SubPath],
+        pair: Any,
+        limit_s: float,
+        costs: list[BlockCosts] | None = None,
+    ) -> BatchResult:
+        if costs is None:
+            costs = [block_costs(s, pair) for s in subs]
         path_cost = self._path_cost if (self.turn is not None and pair is self.cost.pairs) else None
         limit = max(1e-3, min(limit_s, self.remaining() - 1.5 * self.overhead_s))
         res = self.solver.solve(
@@ -260,7 +271,7 @@ def _construct(run: _Run) -> IntArray:
     start_at = [start]
     for parent in parents:
         start_at.append(int(parent[start_at[-1]]))
-    share = s.construct_share * run.budget_s
+    share = s.construct_share * run.remaining()
     weights = [max(1, int(cents[j].shape[0])) for j in range(n_levels + 1)]
     top = n_levels
     pair_of = [
@@ -405,6 +416,13 @@ def _windows(run: _Run, tour: IntArray) -> tuple[IntArray, list[dict[str, Any]]]
             )
         starts = [p for p in range(1 + shift % stride, n, stride) if tour[p : p + k].size >= 2]
         limit = min(s.round_s, max(0.03, left / 12))
+        if s.pair_segment and run.turn is None and len(rounds) % 2 == 1:
+            from planners.decompose.pairs import pair_round
+
+            tour, record = pair_round(run, tour, s.pair_segment, limit)
+            last_round_s = time.perf_counter() - r0
+            rounds.append({**record, "round_s": last_round_s})
+            continue
         res = run.call(f"windows-k{k}", subs, run.cost.pairs, limit)
         gained = 0.0
         improved = 0

@@ -180,8 +180,11 @@ def order_cost(costs: BlockCosts, order: IntArray) -> float:
 def engine_problem(costs: Sequence[BlockCosts]) -> tuple[QuboProblem, IntArray]:
     """One engine :class:`~planners.engine.QuboProblem` holding every sub-path as a block.
 
-    Built straight from arrays (declared permutation blocks, no Amplify model, no dict
-    export). Returns the problem and each block's first variable index.
+    Built straight from arrays: declared permutation blocks and the symmetric CSR couplings
+    laid out directly (variable ``(t, i)`` couples to ``(t - 1, j)`` with ``P[j, i]`` and to
+    ``(t + 1, j)`` with ``P[i, j]``, already in column order), so no Amplify model, no dict
+    export and no sort of the ``~k ** 3`` terms. Returns the problem and each block's first
+    variable index.
     """
     from planners.engine import build_problem
 
@@ -190,32 +193,46 @@ def engine_problem(costs: Sequence[BlockCosts]) -> tuple[QuboProblem, IntArray]:
     if sizes.size:
         offsets[1:] = np.cumsum(sizes * sizes)[:-1]
     n = int((sizes * sizes).sum())
-    lin_i: list[IntArray] = []
-    lin_v: list[FloatArray] = []
-    qi: list[IntArray] = []
-    qj: list[IntArray] = []
-    qv: list[FloatArray] = []
+    h = np.zeros(n, dtype=np.float64)
+    counts: list[IntArray] = []
+    cols: list[IntArray] = []
+    vals: list[FloatArray] = []
     grids: list[IntArray] = []
     for c, k, off in zip(costs, sizes.tolist(), offsets.tolist(), strict=True):
-        grid = off + np.arange(k * k, dtype=np.int64).reshape(k, k)
-        grids.append(grid)
-        lin_i.extend([grid[0], grid[k - 1]])
-        lin_v.extend([c.first, c.last])
-        if k >= 2:
-            ii, jj = np.nonzero(~np.eye(k, dtype=bool))
-            steps = np.arange(k - 1, dtype=np.int64)[:, None]
-            qi.append((grid[steps, ii[None, :]]).ravel())
-            qj.append((grid[steps + 1, jj[None, :]]).ravel())
-            qv.append(np.tile(c.pair[ii, jj], k - 1))
-
-    def cat(parts: list[Any], dtype: Any) -> Any:
-        return np.concatenate(parts) if parts else np.zeros(0, dtype=dtype)
-
+        grids.append(off + np.arange(k * k, dtype=np.int64).reshape(k, k))
+        h[off : off + k] += c.first
+        h[off + (k - 1) * k : off + k * k] += c.last
+        deg = np.zeros((k, k), dtype=np.int64)
+        if k < 2:
+            counts.append(deg.ravel())
+            continue
+        others = np.nonzero(~np.eye(k, dtype=bool))[1].reshape(k, k - 1)  # j != i, by i
+        rows = np.arange(k)[:, None]
+        prev_v = c.pair.T[rows, others]  # (k, k-1): P[j, i]
+        next_v = c.pair[rows, others]  # (k, k-1): P[i, j]
+        t = np.arange(k)[:, None, None]
+        prev_c = off + (t - 1) * k + others[None, :, :]  # (k, k, k-1)
+        next_c = off + (t + 1) * k + others[None, :, :]
+        both_c = np.concatenate([prev_c, next_c], axis=2)
+        both_v = np.broadcast_to(np.concatenate([prev_v, next_v], axis=1), both_c.shape)
+        parts_c = [next_c[0].ravel(), both_c[1 : k - 1].ravel(), prev_c[k - 1].ravel()]
+        parts_v = [next_v.ravel(), both_v[1 : k - 1].ravel(), prev_v.ravel()]
+        cols.extend(parts_c)
+        vals.extend(parts_v)
+        deg[0] = k - 1
+        deg[1 : k - 1] = 2 * (k - 1)
+        deg[k - 1] = k - 1
+        counts.append(deg.ravel())
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    if counts:
+        np.cumsum(np.concatenate(counts), out=indptr[1:])
+    indices = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
+    data = np.concatenate(vals) if vals else np.zeros(0, dtype=np.float64)
     problem = build_problem(
         n,
-        linear=(cat(lin_i, np.int64), cat(lin_v, np.float64)),
-        quadratic=(cat(qi, np.int64), cat(qj, np.int64), cat(qv, np.float64)),
+        linear=(np.arange(n, dtype=np.int64), h),
         permutation_blocks=grids,
+        symmetric_csr=(indptr, indices, data),
     )
     return problem, offsets
 

@@ -144,6 +144,7 @@ def build_problem(
     one_hot: Sequence[ArrayLike] = (),
     one_hot_weights: Sequence[float] | None = None,
     permutation_blocks: Sequence[ArrayLike] = (),
+    symmetric_csr: tuple[IntArray, IntArray, FloatArray] | None = None,
 ) -> QuboProblem:
     """Build a :class:`QuboProblem` from coefficient arrays and one-hot groups.
 
@@ -161,6 +162,11 @@ def build_problem(
             structure search over ``one_hot`` groups costs Python work per group, which a
             caller that builds hundreds of small path QUBOs at once already knows the answer
             to. Their variables may not appear in ``one_hot``.
+        symmetric_csr: the couplings already as the kernels keep them, ``(indptr, indices,
+            data)``: each pair ``v x_i x_j`` stored both ways with its full coefficient ``v``,
+            sorted columns, no diagonal.
+            Replaces ``quadratic``; skips the sort of millions of terms that path QUBOs, whose
+            layout is known, do not need. Not checked beyond shapes and ranges.
 
     Raises:
         ValueError: bad sizes, out-of-range indices, empty or repeated-variable groups.
@@ -229,7 +235,17 @@ def build_problem(
     diag = qi == qj
     np.add.at(h, qi[diag], qv[diag])
     qi, qj, qv = qi[~diag], qj[~diag], qv[~diag]
-    indptr, indices, data = _symmetric_csr(n, qi, qj, qv)
+    if symmetric_csr is None:
+        indptr, indices, data = _symmetric_csr(n, qi, qj, qv)
+    else:
+        if qi.size:
+            raise ValueError("give either quadratic terms or symmetric_csr, not both")
+        indptr = np.asarray(symmetric_csr[0], dtype=np.int64)
+        indices = np.asarray(symmetric_csr[1], dtype=np.int64)
+        data = np.asarray(symmetric_csr[2], dtype=np.float64)
+        if indptr.shape != (n + 1,) or indices.shape != data.shape or indptr[-1] != data.size:
+            raise ValueError("symmetric_csr has inconsistent shapes")
+        _check_range(indices, n, "symmetric_csr")
 
     in_group = np.zeros(n, dtype=bool)
     for blk in blocks:

@@ -1,0 +1,199 @@
+"""The QUBO decomposition at real field sizes: gap to the best of fast-tsp and LKH, time, memory.
+
+For every field of ``agri_gym.generators.scale_suite()`` with the requested sizes it runs, each
+in a fresh process (so the peak RSS is that run's own, the kernels' one-time load included):
+
+* ``qubo`` (the decomposition on the local engine) and, with ``--sa``, ``sa`` (the same
+  decomposition with dwave SA on the sub-QUBOs), ``plan(time_limit_s=LIMIT)``;
+* the references: ``fast_tsp.find_tour`` on the integer-scaled travel times with a dummy node
+  for the open path (``--ref-s`` seconds), and ``planners.make("lkh")`` where the field has at
+  most ``--lkh-max`` targets.
+
+Every tour is re-scored by ``agri_gym.score_tour``; the gap is to the best reference tour.
+
+    python scripts/bench_qubo_scale.py --sizes 20,50 --sa
+    python scripts/bench_qubo_scale.py --sizes 100 --limits 100:120
+
+Prints one row per (field, planner) and writes results/qubo_scale.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_LIMITS = {20: 2.0, 50: 15.0, 100: 120.0}
+
+
+def _field(name: str) -> Any:
+    from agri_gym.generators import scale_suite
+
+    size = int(name.rsplit("x", 1)[1])
+    return next(f for f in scale_suite((size,)) if f.name == name)
+
+
+def _fast_tsp_tour(field: Any, seconds: float) -> tuple[tuple[int, ...], float]:
+    import fast_tsp
+    import numpy as np
+
+    from agri_gym import travel_time_matrix
+
+    t0 = time.perf_counter()
+    times = travel_time_matrix(field)
+    n = times.shape[0]
+    start = int(field.target_position[field.start])
+    # Integer costs up to 65,535: scale so the longest leg fits, at most 1 ms resolution.
+    scale = min(1000.0, 60000.0 / float(times.max()))
+    mat = np.zeros((n + 1, n + 1), dtype=np.int64)
+    mat[:n, :n] = np.rint(times * scale)
+    mat[n, :n] = 65000
+    mat[:n, n] = 65000
+    mat[n, start] = mat[start, n] = 0
+    tour = fast_tsp.find_tour(mat.tolist(), seconds)
+    k = tour.index(n)
+    order = tour[k + 1 :] + tour[:k]
+    if order[0] != start:
+        order = order[::-1]
+    cells = tuple(int(field.targets[i]) for i in order)
+    return cells, time.perf_counter() - t0
+
+
+def child(spec: str) -> dict[str, Any]:
+    """Run one planner on one field (in this process); a result row."""
+    name, planner, limit_s = spec.split(":")
+    field = _field(name)
+    field.nearest_targets(24)  # the field's candidate lists: part of the field, not the plan
+    row: dict[str, Any] = {"field": name, "targets": field.n_targets, "planner": planner}
+    if planner == "fast-tsp":
+        tour, wall = _fast_tsp_tour(field, float(limit_s))
+        info: dict[str, Any] = {}
+    else:
+        import planners
+
+        if planner in ("qubo", "sa"):
+            from planners.engine import warmup
+
+            row["kernel_load_s"] = warmup("dense")
+        p = planners.make(planner)
+        res = p.plan(field, seed=0, time_limit_s=float(limit_s))
+        tour, wall, info = res.tour, res.wall_time_s, dict(res.info)
+    from agri_gym import score_tour
+
+    score = score_tour(field, tour)
+    row.update(
+        limit_s=float(limit_s),
+        wall_s=wall,
+        valid=score.valid,
+        flight_s=score.flight_time_s if score.valid else None,
+        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    )
+    if "subproblems" in info:
+        sp = info["subproblems"]
+        row.update(
+            subproblems=sp["subproblems"],
+            calls=sp["calls"],
+            vars_per_qubo_max=sp["vars_per_qubo_max"],
+            vars_per_qubo_mean=round(sp["vars_per_qubo_mean"], 1),
+            solver_s=sp["solver_s"],
+            rest_s=sp["rest_s"],
+            construct_cost_s=info["construct_cost_s"],
+            window_rounds=info["window_rounds"],
+            window_gain_s=info["window_gain_s"],
+        )
+    return row
+
+
+def run_child(spec: str, timeout_s: float) -> dict[str, Any]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run(
+        [sys.executable, __file__, "--child", spec],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=timeout_s,
+        check=False,
+    )
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    if out.returncode or not lines:
+        return {"spec": spec, "error": out.stderr[-2000:]}
+    return dict(json.loads(lines[-1]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="20,50")
+    ap.add_argument("--limits", default="", help="size:seconds,... (default 20:2,50:15,100:120)")
+    ap.add_argument("--fields", default="irregular", help="irregular, rect or both")
+    ap.add_argument("--sa", action="store_true", help="also the sa planner")
+    ap.add_argument("--ref-s", type=float, default=5.0, help="fast-tsp seconds")
+    ap.add_argument("--lkh-max", type=int, default=2600, help="run lkh up to this many targets")
+    ap.add_argument("--lkh-s", type=float, default=30.0)
+    ap.add_argument("--child", default="")
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "qubo_scale.json")
+    args = ap.parse_args(argv)
+    if args.child:
+        print(json.dumps(child(args.child), default=float))
+        return 0
+    limits = dict(DEFAULT_LIMITS)
+    for item in filter(None, args.limits.split(",")):
+        size, sec = item.split(":")
+        limits[int(size)] = float(sec)
+    kinds = ["irregular", "rect"] if args.fields == "both" else [args.fields]
+    print(f"load average: {os.getloadavg()}; cores: {os.cpu_count()}")
+    rows: list[dict[str, Any]] = []
+    for size in (int(s) for s in args.sizes.split(",") if s):
+        for kind in kinds:
+            name = f"{kind}-{size}x{size}"
+            field_rows = [run_child(f"{name}:fast-tsp:{args.ref_s}", 900)]
+            if _field_targets(name) <= args.lkh_max:
+                field_rows.append(run_child(f"{name}:lkh:{args.lkh_s}", 900))
+            for planner in ["qubo", *(["sa"] if args.sa else [])]:
+                field_rows.append(run_child(f"{name}:{planner}:{limits[size]}", 900))
+            refs = [r["flight_s"] for r in field_rows[: -1 - int(args.sa)] if r.get("flight_s")]
+            best = min(refs) if refs else None
+            for r in field_rows:
+                if best and r.get("flight_s"):
+                    r["gap_pct"] = 100.0 * (r["flight_s"] / best - 1.0)
+                _print_row(r)
+            rows.extend(field_rows)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"rows": rows, "args": vars(args)}, indent=1, default=str))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _field_targets(name: str) -> int:
+    return int(_field(name).n_targets)
+
+
+def _print_row(r: dict[str, Any]) -> None:
+    if "error" in r:
+        print(f"{r['spec']}: ERROR {r['error'][-300:]}")
+        return
+    gap = r.get("gap_pct")
+    extra = ""
+    if "subproblems" in r:
+        extra = (
+            f" subQUBOs {r['subproblems']} in {r['calls']} calls, vars/QUBO mean "
+            f"{r['vars_per_qubo_mean']} max {r['vars_per_qubo_max']}, solver {r['solver_s']:.2f} s"
+            f" rest {r['rest_s']:.2f} s"
+        )
+    print(
+        f"{r['field']:>18} {r['targets']:>6} {r['planner']:>9} flight {r['flight_s']!s:>10.10} "
+        f"gap {'' if gap is None else f'{gap:+.3f}%':>8} wall {r['wall_s']:7.2f} s "
+        f"(limit {r['limit_s']}) peak {r['peak_rss_mb']:.0f} MB{extra}",
+        flush=True,
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
