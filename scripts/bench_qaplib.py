@@ -14,7 +14,11 @@ Prints one row per instance and seed and writes results/qaplib_engine.csv and .j
 ``--path 6x6:0.1:20,10x10:1.0:10`` also runs the engine on the path QUBO of those fields (time
 limit, seeds), built here the way issue 3 describes it (shifted T, start fixed, one_hot both
 ways), and scores each tour with agri_gym.score_tour: a preview of the engine's side of
-scripts/bench_engine.py, written to results/path_engine.json.
+scripts/bench_engine.py, written to results/path_engine.json. ``--path-mode planner`` (the
+default) instead calls ``planners.make("qubo", backend="local").plan(field,
+time_limit_s=LIMIT)``: the limit is then the wall-clock budget of the whole call (building
+the QUBO and the engine's set-up included), and the row reports the wall times against it;
+``--path-mode amplify`` keeps the solver-only measurement through ``amplify.solve``.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -191,6 +196,43 @@ def run_path(spec: str, client_kw: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
+def run_path_planner(spec: str, device: str) -> dict[str, Any]:
+    """``RxC:budget:seeds`` -> how often ``qubo.plan(time_limit_s=budget)`` is optimal."""
+    import planners
+    from agri_gym import Field, score_tour
+
+    size, limit_s, seeds_s = spec.split(":")
+    rows, cols = (int(v) for v in size.lower().split("x"))
+    limit, seeds = float(limit_s), int(seeds_s)
+    field = Field.rectangle(rows, cols)
+    optimum = float(rows * cols - 1)
+    walls, solver_limits, ok = [], [], 0
+    for seed in range(seeds):
+        res = planners.make("qubo", backend="local", device=device).plan(
+            field, seed=seed, time_limit_s=limit
+        )
+        walls.append(res.wall_time_s)
+        solver_limits.append(res.info["params"].get("solver_time_limit_s", float("nan")))
+        score = score_tour(field, res.tour)
+        ok += int(score.valid and abs(score.flight_time_s - optimum) < 1e-6)
+    row = {
+        "field": size,
+        "budget_s": limit,
+        "seeds": seeds,
+        "optimal": ok,
+        "wall_median_s": float(np.median(walls)),
+        "wall_max_s": float(np.max(walls)),
+        "solver_limit_median_s": float(np.median(solver_limits)),
+        "load_average": os.getloadavg()[0],
+    }
+    print(
+        f"plan {size} budget {limit} s: optimal {ok}/{seeds}; wall median "
+        f"{row['wall_median_s']:.3f} s, max {row['wall_max_s']:.3f} s; the solver got "
+        f"{row['solver_limit_median_s']:.3f} s (load average {row['load_average']:.1f})"
+    )
+    return row
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-dir", type=Path, default=DEFAULT_DIR)
@@ -202,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "qaplib_engine")
     ap.add_argument("--path", default="", help="e.g. 6x6:0.1:20,10x10:1.0:10")
     ap.add_argument("--skip-qaplib", action="store_true")
+    ap.add_argument("--path-mode", choices=("planner", "amplify"), default="planner")
     args = ap.parse_args(argv)
 
     names = (
@@ -216,7 +259,11 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"kernel load / JIT: {warmup():.2f} s (not counted below)")
     if args.path:
-        path_rows = [run_path(spec, client_kw) for spec in args.path.split(",") if spec]
+        specs = [spec for spec in args.path.split(",") if spec]
+        if args.path_mode == "planner":
+            path_rows = [run_path_planner(spec, args.device) for spec in specs]
+        else:
+            path_rows = [run_path(spec, client_kw) for spec in specs]
         out = ROOT / "results" / "path_engine.json"
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(path_rows, indent=1))

@@ -85,6 +85,10 @@ class PathCost:
             self._keys = np.zeros(0, dtype=np.int64)
             self._vals = np.zeros(0, dtype=np.float64)
         self.exact_legs = 0  # legs computed outside the candidate lists (a cost counter)
+        if self.n >= 2:
+            # Loads the geometry's compiled leg walk now (a one-off per process, ~0.5 s on a
+            # loaded machine), before any budget is split, not inside the first timed call.
+            field.leg_distances_m(field.targets[:1], field.targets[1:2])
 
     def pairs(self, a: ArrayLikeInt, b: ArrayLikeInt) -> FloatArray:
         """Leg time of each ``a[k] -> b[k]`` (0 where ``a[k] == b[k]``), any shape."""
