@@ -44,7 +44,13 @@ from numpy.typing import NDArray
 
 from agri_gym import Field
 from planners.decompose.solvers import BatchResult, SubSolver, order_costs
-from planners.decompose.subqubo import BlockCosts, PathCost, SubPath, TurnCost, block_costs
+from planners.decompose.subqubo import (
+    BlockCosts,
+    PathCost,
+    SubPath,
+    TurnCost,
+    block_costs_many,
+)
 
 __all__ = ["DecomposeSettings", "decompose", "default_budget_s", "make_settings"]
 
@@ -229,7 +235,7 @@ class _Run:
         costs: list[BlockCosts] | None = None,
     ) -> BatchResult:
         if costs is None:
-            costs = [block_costs(s, pair) for s in subs]
+            costs = block_costs_many(subs, pair)
         path_cost = self._path_cost if (self.turn is not None and pair is self.cost.pairs) else None
         limit = max(1e-3, min(limit_s, self.remaining() - 1.5 * self.overhead_s))
         res = self.solver.solve(

@@ -23,6 +23,7 @@ the dimod BQM are quadratic and refuse them.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -85,6 +86,7 @@ class PathCost:
             self._keys = np.zeros(0, dtype=np.int64)
             self._vals = np.zeros(0, dtype=np.float64)
         self.exact_legs = 0  # legs computed outside the candidate lists (a cost counter)
+        self._memo: dict[int, float] = {}
         if self.n >= 2:
             # Loads the geometry's compiled leg walk now (a one-off per process, ~0.5 s on a
             # loaded machine), before any budget is split, not inside the first timed call.
@@ -105,12 +107,21 @@ class PathCost:
             out[hit] = self._vals[at[hit]]
         else:
             hit = np.zeros(aa.size, dtype=bool)
-        miss = ~hit & (aa != bb)
-        if np.any(miss):
-            targets = self.field.targets
-            legs = self.field.leg_distances_m(targets[aa[miss]], targets[bb[miss]])
-            out[miss] = legs / self.speed
-            self.exact_legs += int(miss.sum())
+        miss = np.flatnonzero(~hit & (aa != bb))
+        if miss.size:
+            # Legs outside the candidate lists are computed once and remembered (windows of
+            # later rounds ask for the same pairs again).
+            memo = self._memo
+            got = np.fromiter((memo.get(key, -1.0) for key in keys[miss].tolist()), np.float64)
+            known = got >= 0
+            out[miss[known]] = got[known]
+            todo = miss[~known]
+            if todo.size:
+                targets = self.field.targets
+                legs = self.field.leg_distances_m(targets[aa[todo]], targets[bb[todo]])
+                out[todo] = legs / self.speed
+                memo.update(zip(keys[todo].tolist(), out[todo].tolist(), strict=True))
+                self.exact_legs += int(todo.size)
         return out.reshape(shape)
 
     def path(self, seq: ArrayLikeInt) -> float:
@@ -175,10 +186,44 @@ def block_costs(sub: SubPath, pair: PairFn) -> BlockCosts:
     return BlockCosts(np.asarray(mat, dtype=np.float64), first, last)
 
 
+def block_costs_many(subs: Sequence[SubPath], pair: PairFn) -> list[BlockCosts]:
+    """:func:`block_costs` of many sub-paths with one vectorised ``pair`` call."""
+    a_parts: list[IntArray] = []
+    b_parts: list[IntArray] = []
+    for sub in subs:
+        it = sub.items
+        k = it.size
+        a_parts += [np.repeat(it, k), np.full(k, max(sub.head, 0)), it]
+        b_parts += [np.tile(it, k), it, np.full(k, max(sub.tail, 0))]
+    if not subs:
+        return []
+    vals = pair(np.concatenate(a_parts), np.concatenate(b_parts))
+    out: list[BlockCosts] = []
+    at = 0
+    for sub in subs:
+        k = sub.items.size
+        mat = vals[at : at + k * k].reshape(k, k).copy()
+        np.fill_diagonal(mat, 0.0)
+        at += k * k
+        first = vals[at : at + k] if sub.head >= 0 else np.zeros(k)
+        at += k
+        last = vals[at : at + k] if sub.tail >= 0 else np.zeros(k)
+        at += k
+        out.append(BlockCosts(mat, np.asarray(first, dtype=np.float64), np.asarray(last)))
+    return out
+
+
 def order_cost(costs: BlockCosts, order: IntArray) -> float:
     """Energy of the permutation ``order`` (local item indices, step by step)."""
     o = np.asarray(order, dtype=np.int64)
     return float(costs.first[o[0]] + costs.last[o[-1]] + costs.pair[o[:-1], o[1:]].sum())
+
+
+@functools.lru_cache(maxsize=64)
+def _others(k: int) -> IntArray:
+    out = np.nonzero(~np.eye(k, dtype=bool))[1].reshape(k, k - 1)
+    out.setflags(write=False)
+    return out
 
 
 def engine_problem(costs: Sequence[BlockCosts]) -> tuple[QuboProblem, IntArray]:
@@ -210,7 +255,7 @@ def engine_problem(costs: Sequence[BlockCosts]) -> tuple[QuboProblem, IntArray]:
         if k < 2:
             counts.append(deg.ravel())
             continue
-        others = np.nonzero(~np.eye(k, dtype=bool))[1].reshape(k, k - 1)  # j != i, by i
+        others = _others(k)  # (k, k-1): j != i, by i
         rows = np.arange(k)[:, None]
         prev_v = c.pair.T[rows, others]  # (k, k-1): P[j, i]
         next_v = c.pair[rows, others]  # (k, k-1): P[i, j]
