@@ -44,6 +44,8 @@ from planners.qubo import MAX_TARGETS, QuboFormulation, build_formulation, resol
 __all__ = ["SAMPLERS", "Reads", "SAPlanner", "anneal_reads", "default_beta_range"]
 
 SAMPLERS = ("sa", "tabu")
+#: The decomposition settings ``sa`` uses unless told otherwise.
+SA_DECOMPOSE = {"tile": 3, "block_size": 9, "window": 8, "max_window": 12}
 
 
 def _positive_int(value: object, name: str) -> int:
@@ -258,10 +260,20 @@ class SAPlanner:
 
         watch = Stopwatch()
         budget = limit if limit is not None else default_budget_s(field.n_targets)
-        settings = make_settings(self.decompose)
+        # Importing the sampler takes ~1.5 s the first time in a process: before the split.
+        import dwave.samplers  # noqa: F401
+
+        # Smaller sub-QUBOs than the engine's (3x3 tiles, windows of 8): single-flip SA on a
+        # penalty QUBO rarely returns a feasible permutation of 20+ items in the time a batch
+        # gets (measured at 20x20: most 5x5 tiles came back infeasible).
+        settings = make_settings({**SA_DECOMPOSE, **self.decompose})
         solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
         tour, info = decompose(
-            field, solver, time_limit_s=budget, seed=0 if seed is None else seed, settings=settings
+            field,
+            solver,
+            time_limit_s=max(1e-3, budget - watch.wall_s),
+            seed=0 if seed is None else seed,
+            settings=settings,
         )
         info.update(
             feasible=True,

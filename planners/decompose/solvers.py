@@ -263,13 +263,21 @@ class DwaveSASolver:
         n_vars = int(bqm.num_variables)
         nnz = max(int(bqm.num_interactions), 1)
         if self._sweep_s is None:
-            # Until a call has measured the sampler's speed, a cautious 1e-8 s per term.
-            per_sweep = 1e-8 * (n_vars + 2 * nnz)
+            # The first call measures the sampler's speed on a few sweeps.
+            sweeps = min(self.num_sweeps, 20)
         else:
             per_sweep = self._sweep_s * (n_vars + 2 * nnz)
-        sweeps = int(min(self.num_sweeps, max(10, time_limit_s / (self.num_reads * per_sweep))))
-        hot = float(np.log(2.0) / (3.0 * max(lams)))
+            sweeps = int(min(self.num_sweeps, max(10, time_limit_s / (self.num_reads * per_sweep))))
+        # Warm start from the current orders, as the engine gets: the hot end accepts a
+        # move that breaks a row and a column (2 lambda) a quarter of the time, enough to
+        # leave the start, not enough to forget it entirely.
+        hot = float(np.log(4.0) / (2.0 * max(lams)))
         cold = float(np.log(100.0) / (0.1 * max(min(lams), 1e-6)))
+        init = np.zeros((self.num_reads, n_vars), dtype=np.int8)
+        for sub, off in zip(subs, offsets.tolist(), strict=True):
+            k = sub.size
+            o = np.arange(k) if sub.current is None else np.asarray(sub.current, dtype=np.int64)
+            init[:, off + np.arange(k) * k + o] = 1
         s0 = time.perf_counter()
         sampleset = SimulatedAnnealingSampler().sample(
             bqm,
@@ -278,6 +286,7 @@ class DwaveSASolver:
             beta_range=(hot, max(cold, 2 * hot)),
             beta_schedule_type="geometric",
             seed=seed % 2**31,
+            initial_states=(init, list(range(n_vars))),
         )
         sample_s = time.perf_counter() - s0
         self._sweep_s = sample_s / (self.num_reads * sweeps * (n_vars + 2 * nnz))
