@@ -136,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sa", action="store_true", help="also the sa planner")
     ap.add_argument("--ref-s", type=float, default=5.0, help="fast-tsp seconds")
     ap.add_argument("--lkh-max", type=int, default=2600, help="run lkh up to this many targets")
+    ap.add_argument(
+        "--fast-tsp-max", type=int, default=3000, help="beyond: the MST lower bound instead"
+    )
     ap.add_argument("--lkh-s", type=float, default=30.0)
     ap.add_argument("--child", default="")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "qubo_scale.json")
@@ -153,8 +156,12 @@ def main(argv: list[str] | None = None) -> int:
     for size in (int(s) for s in args.sizes.split(",") if s):
         for kind in kinds:
             name = f"{kind}-{size}x{size}"
-            field_rows = [run_child(f"{name}:fast-tsp:{args.ref_s}", 900)]
-            if _field_targets(name) <= args.lkh_max:
+            n_targets = _field_targets(name)
+            if n_targets <= args.fast_tsp_max:
+                field_rows = [run_child(f"{name}:fast-tsp:{args.ref_s}", 900)]
+            else:
+                field_rows = [_lower_bound_row(name)]
+            if n_targets <= args.lkh_max:
                 field_rows.append(run_child(f"{name}:lkh:{args.lkh_s}", 900))
             for planner in ["qubo", *(["sa"] if args.sa else [])]:
                 field_rows.append(run_child(f"{name}:{planner}:{limits[size]}", 900))
@@ -169,6 +176,28 @@ def main(argv: list[str] | None = None) -> int:
     args.out.write_text(json.dumps({"rows": rows, "args": vars(args)}, indent=1, default=str))
     print(f"wrote {args.out}")
     return 0
+
+
+def _lower_bound_row(name: str) -> dict[str, Any]:
+    """The MST lower bound as the reference row.
+
+    fast-tsp's list-of-lists input of a 10,000-node matrix would take gigabytes on the shared
+    machine; the issue measured fast-tsp within 0.005% of this bound at 100x100, so a gap to
+    the bound is at most that much larger than the gap to fast-tsp.
+    """
+    from agri_gym import lower_bound_s
+
+    field = _field(name)
+    return {
+        "field": name,
+        "targets": field.n_targets,
+        "planner": "lower-bound",
+        "limit_s": 0.0,
+        "wall_s": 0.0,
+        "valid": True,
+        "flight_s": lower_bound_s(field),
+        "peak_rss_mb": 0.0,
+    }
 
 
 def _field_targets(name: str) -> int:
