@@ -201,6 +201,17 @@ class Field:
 
             check_serviceable(self)
 
+    def __getstate__(self) -> dict[str, object]:
+        # the caches (geometry, dense matrix, candidate lists) are rebuilt where needed: a field
+        # sent to a worker process carries its cells, not hundreds of megabytes of distances
+        import dataclasses
+
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+
     # ----------------------------------------------------------------------------- builders
     @classmethod
     def rectangle(

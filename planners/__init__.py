@@ -26,6 +26,7 @@ _REGISTRY: dict[str, str] = {
     "lkh": "planners.reference:LKHPlanner",
     "fast-tsp": "planners.reference:FastTSPPlanner",
     "ortools": "planners.reference:ORToolsPlanner",
+    "pyvrp": "planners.pyvrp_planner:PyVRPPlanner",
 }
 
 
@@ -41,7 +42,10 @@ def make(name: str, **params: Any) -> Planner:
     module_name, factory_name = _REGISTRY[name].split(":")
     factory = getattr(importlib.import_module(module_name), factory_name)
     planner: Planner = factory(**params)
-    return planner
+    from planners.limits import with_limits
+
+    # tank and battery: planners that plan one open path get route-first, split-second
+    return with_limits(planner)
 
 
 def engine_client(**params: Any) -> Any:

@@ -50,6 +50,16 @@ class PyVRPPlanner:
     name: str = "pyvrp"
     handles_limits = True
 
+    def __post_init__(self) -> None:
+        check_time_limit(self.time_limit_s, None)
+        reserve = self.reserve_s
+        if (
+            isinstance(reserve, bool)
+            or not isinstance(reserve, (int, float))
+            or not (math.isfinite(reserve) and reserve >= 0)
+        ):
+            raise ValueError(f"reserve_s must be a finite number >= 0, got {reserve!r}")
+
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:

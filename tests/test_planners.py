@@ -44,6 +44,7 @@ FAST: dict[str, dict[str, Any]] = {
     "lkh": {},
     "fast-tsp": {},
     "ortools": {"time_limit_s": 0.3},
+    "pyvrp": {"time_limit_s": 0.3},
 }
 
 #: Constructor arguments each planner must refuse with a ValueError.
@@ -73,12 +74,13 @@ BAD: dict[str, list[dict[str, Any]]] = {
     "lkh": [{"method": "concorde"}, {"runs": 0}, {"scale": float("nan")}, {"time_limit_s": 0}],
     "fast-tsp": [{"time_limit_s": -1}, {"threads": 0}, {"stop_when_converged": "yes"}],
     "ortools": [{"time_limit_s": 0}, {"scale": 0.5}, {"solution_limit": 0}],
+    "pyvrp": [{"time_limit_s": 0}, {"reserve_s": -1.0}, {"reserve_s": float("nan")}],
 }
 
 #: Planners that must find the optimum on the tiny obstacle field (8 targets, 7! orders).
 #: serpentine is optimal only on full rectangles from a corner (tested separately); greedy
 #: and rl promise no optimum.
-OPTIMAL_ON_TINY = {"ga", "qubo", "sa", "exact", "lkh", "fast-tsp", "ortools"}
+OPTIMAL_ON_TINY = {"ga", "qubo", "sa", "exact", "lkh", "fast-tsp", "ortools", "pyvrp"}
 
 #: The budget of the time-limit test (the 8x8 field takes GA/SA/CP-SAT far longer unlimited).
 TIME_LIMIT_S = 1.0
@@ -249,10 +251,10 @@ def test_unknown_planner_name() -> None:
         planners.make("dijkstra")
 
 
-def test_registry_covers_ten_planners() -> None:
+def test_registry_covers_eleven_planners() -> None:
     assert set(ALL) == {
         *("qubo", "sa", "ga", "rl", "serpentine", "greedy"),
-        *("exact", "lkh", "fast-tsp", "ortools"),
+        *("exact", "lkh", "fast-tsp", "ortools", "pyvrp"),
     }
 
 
