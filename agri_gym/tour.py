@@ -64,12 +64,16 @@ def travel_time_matrix(field: Field) -> np.ndarray:
 
 
 def leg_time_s(field: Field, a: int, b: int) -> float:
-    """Distance / speed of one leg between two target cells (``inf`` if either is not one)."""
+    """Distance / speed of one leg between two target cells (``inf`` if either is not one).
+
+    Needs no dense matrix (one walk along the leg, see :meth:`Field.leg_distances_m`).
+    """
     pos = field.target_position
     n = field.n_cells
     if not (0 <= a < n and 0 <= b < n) or pos[a] < 0 or pos[b] < 0:
         return math.inf
-    return float(travel_time_matrix(field)[pos[a], pos[b]])
+    legs = field.leg_distances_m(np.array([a]), np.array([b]))
+    return float(legs[0]) / field.drone.speed_mps
 
 
 def as_tour(tour: object) -> tuple[int, ...]:

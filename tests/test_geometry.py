@@ -164,3 +164,13 @@ def test_a_100x100_field_scores_a_full_tour_without_a_dense_matrix() -> None:
     assert score.flight_time_s >= lower_bound_s(field) - 1e-9
     _idx, dist = field.nearest_targets(8)
     assert np.all(np.diff(dist, axis=1) >= 0)
+
+
+@given(obstacle_fields())
+def test_sparse_greedy_equals_dense_greedy(field: Field) -> None:
+    from agri_gym import travel_time_matrix
+    from planners.reference._common import greedy_order, greedy_order_sparse
+
+    start = int(field.target_position[field.start])
+    fresh = Field(field.rows, field.cols, field.kinds, field.start)
+    assert greedy_order_sparse(fresh, start, k=3) == greedy_order(travel_time_matrix(field), start)

@@ -114,6 +114,45 @@ def greedy_order(times: np.ndarray, start: int) -> list[int]:
     return order
 
 
+def greedy_order_sparse(field: Field, start: int, k: int = 16) -> list[int]:
+    """:func:`greedy_order` without the dense matrix: the same order, ties included.
+
+    The next target is the first unvisited entry of the current target's candidate list
+    (``field.nearest_targets(k)``, exact flight distances, ascending); when every candidate is
+    visited, or the first unvisited one ties with the list's last entry (a target outside the
+    list could tie it with a lower index), one vectorised row of legs to every unvisited
+    target decides.
+    """
+    n = field.n_targets
+    if n <= 1:
+        return [start]
+    k = min(k, n - 1)
+    idx, dist = field.nearest_targets(k)
+    visited = np.zeros(n, dtype=bool)
+    visited[start] = True
+    order = [start]
+    targets = field.targets
+    cur = start
+    for _ in range(n - 1):
+        cand = idx[cur]
+        free = ~visited[cand]
+        nxt = -1
+        if free.any():
+            first = int(np.argmax(free))
+            best = dist[cur, first]
+            if best < dist[cur, -1]:
+                ties = cand[free & (dist[cur] == best)]
+                nxt = int(ties.min())
+        if nxt < 0:
+            rest = np.flatnonzero(~visited)
+            legs = field.leg_distances_m(np.full(rest.size, targets[cur]), targets[rest])
+            nxt = int(rest[int(np.argmin(legs))])
+        order.append(nxt)
+        visited[nxt] = True
+        cur = nxt
+    return order
+
+
 def mst_bound_s(times: np.ndarray) -> float:
     """The minimum spanning tree's weight (Prim, O(n^2) without copying the matrix).
 

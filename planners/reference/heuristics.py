@@ -2,8 +2,8 @@
 
 Neither searches, so neither needs its time limit: the serpentine is one pass over the rows
 (milliseconds at 100x100; it asks for single legs, never the whole travel-time matrix),
-greedy one pass of ``n`` vector minima over the matrix (~0.3 s at 10,000 targets, plus the
-matrix itself if nothing built it before).
+greedy one pass over exact candidate lists of the 16 nearest targets, with a row of legs when
+they are all visited (about a second at 10,000 targets; no dense matrix).
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import itertools
 from dataclasses import dataclass, field
 
 from agri_gym.field import Field
-from agri_gym.tour import leg_time_s, travel_time_matrix
+from agri_gym.tour import leg_time_s
 from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
-from planners.reference._common import check_field, greedy_order, params_of, to_cells
+from planners.reference._common import check_field, greedy_order_sparse, params_of, to_cells
 
 ORIENTATIONS = ("rows", "columns", "auto")
 
@@ -104,7 +104,7 @@ class SerpentinePlanner:
 
 @dataclass(frozen=True)
 class GreedyPlanner:
-    """Greedy nearest neighbour on the travel-time matrix."""
+    """Greedy nearest neighbour (candidate lists; no dense matrix at any size)."""
 
     name: str = field(default="greedy", init=False)
 
@@ -116,8 +116,7 @@ class GreedyPlanner:
         check_seed(seed)
         check_time_limit(time_limit_s, None)
         watch = Stopwatch()
-        times = travel_time_matrix(field)
         with watch.solver():
-            order = greedy_order(times, int(field.target_position[field.start]))
+            order = greedy_order_sparse(field, int(field.target_position[field.start]))
         info = {"feasible": True, "params": params_of(self)}
         return PlanResult(to_cells(field, order), watch.wall_s, watch.solver_s, self.name, info)
