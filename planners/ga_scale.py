@@ -178,8 +178,19 @@ def run_long(
         kicks[hit, 0] = rng.integers(0, legs.cand.shape[1], size=int(hit.sum()))
         kicks[hit, 1] = rng.integers(0, n, size=int(hit.sum()))
         order = rng.permuted(np.tile(np.arange(n, dtype=np.int64), (rows.size, 1)), axis=1)
-        made = ga_ops.local_moves(*legs.args(), tours, rows, order, kicks, params.local_passes)
-        best.moves += int(made.sum())
+        # In chunks, so that a generation of long tours cannot run far past the deadline: the
+        # children left when it comes keep their crossover form (and the run stops).
+        chunk = max(1, rows.size // 8)
+        for lo in range(0, rows.size, chunk):
+            t0 = time.perf_counter()
+            sel = rows[lo : lo + chunk]
+            made = ga_ops.local_moves(
+                *legs.args(), tours, sel, order[sel], kicks[sel], params.local_passes
+            )
+            best.moves += int(made.sum())
+            now = time.perf_counter()
+            if deadline is not None and now + (now - t0) >= deadline:
+                break
         return genes_of(tours)
 
     last = [time.perf_counter()]
