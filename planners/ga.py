@@ -39,6 +39,12 @@ Two operator families (``operators=``):
   it with a time limit. A chromosome that pygad's repair leaves with a duplicate is penalised
   (it is not a tour) and can never be returned.
 
+* ``"gx"``: the GA for long tours (real field sizes), in :mod:`planners.ga_scale` with its
+  kernels in :mod:`planners.ga_ops`: nearest-neighbour seeding, greedy edge crossover repaired
+  on the candidate lists, a candidate-list kick plus improving 2-opt / or-opt moves as the
+  mutation, and an optional ``polish`` (a labelled classical variant). :data:`SCALE_PARAMS` are
+  its measured settings; see docs/ga.md.
+
 Randomness: pygad gets ``random_seed`` (its parent selection and built-in operators draw from
 its own generators) and our operators draw from a numpy Generator made from the same seed, so
 the same seed gives the same tour unless a ``time_limit_s`` stops the run early (then the number

@@ -134,6 +134,9 @@ def run_long(
             f"perturbed (second-nearest with p={params.seed_noise})"
         ),
         "fitness": f"leg-sum ({cost.unit}, {'dense' if legs.dense.shape[0] else 'sparse'})",
+        # Not silent: until make_tour_cost knows the field's motion model, say what it optimises.
+        "fitness_motion": "paper (leg times)",
+        "field_motion": str(field.drone.motion),
         "nn_cost": float(seed_costs[0]),
         "seed_best_cost": best.cost,
         "setup_s": time.perf_counter() - t_setup,
