@@ -116,6 +116,10 @@ def run_long(
     import pygad
 
     t_setup = time.perf_counter()
+    # polish runs after the GA: keep 5% of the budget for it (it takes ~0.05 s at 50x50 here)
+    ga_deadline = deadline
+    if deadline is not None and params.polish:
+        ga_deadline = deadline - 0.05 * max(deadline - t_setup, 0.0)
     legs = leg_costs(field, params.candidates, params.dense_max_targets)
     cost = make_tour_cost(field, legs)
     n = field.n_targets
@@ -192,7 +196,7 @@ def run_long(
             )
             best.moves += int(made.sum())
             now = time.perf_counter()
-            if deadline is not None and now + (now - t0) >= deadline:
+            if ga_deadline is not None and now + (now - t0) >= ga_deadline:
                 break
         return genes_of(tours)
 
@@ -202,13 +206,13 @@ def run_long(
         best.generation += 1
         now = time.perf_counter()
         step, last[0] = now - last[0], now
-        if deadline is not None and now + step >= deadline:
+        if ga_deadline is not None and now + step >= ga_deadline:
             return "stop"
         return None
 
     generations_run = 0
     # The set-up (candidate lists, dense matrix, seeding) may already have used the budget.
-    if deadline is None or time.perf_counter() + 2 * info["setup_s"] / 3 < deadline:
+    if ga_deadline is None or time.perf_counter() + 2 * info["setup_s"] / 3 < ga_deadline:
         ga = pygad.GA(
             num_generations=params.generations,
             num_parents_mating=params.parents,

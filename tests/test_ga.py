@@ -236,6 +236,15 @@ def test_gx_polish_reaches_a_local_optimum() -> None:
     assert ga_ops.local_moves(*legs.args(), tour, np.array([0]), order, kicks, 1)[0] == 0
 
 
+def test_gx_polish_gets_its_share_of_the_budget() -> None:
+    field = _fields()[2]
+    planner = _gx(generations=10**6, polish=True)
+    # the wall clock itself is checked by the time-limit tests below
+    result = planner.plan(field, seed=0, time_limit_s=0.5)
+    assert result.info["stopped_by_time_limit"] and "polish_s" in result.info
+    assert result.info["polished_cost"] <= result.info["ga_cost"] + 1e-9
+
+
 def test_gx_without_local_moves_is_the_bare_ga() -> None:
     field = _fields()[2]
     result = _gx(generations=5, local_passes=0).plan(field, seed=0)
