@@ -15,6 +15,20 @@ settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True
 settings.register_profile("dev", max_examples=60, deadline=None)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the geometry's numba kernels once, before any test times a planner.
+
+    On a fresh clone numba compiles them on first use (seconds, then cached on disk); a
+    planner's time limit must not pay for that inside a timed test.
+    """
+    import numpy as np
+
+    field = Field.from_ascii("S..\n.#.\n...")
+    field.leg_distances_m(np.array([0, 1]), np.array([8, 7]))
+    field.nearest_targets(2)
+    field.distance_matrix_m  # noqa: B018
+
 #: 3x3 with a no-fly centre. Targets 0,1,2,3,5,6,7,8 (8 of them), start 0.
 RING_ART = """
 S..
