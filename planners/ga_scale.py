@@ -116,6 +116,10 @@ def run_long(
     import pygad
 
     t_setup = time.perf_counter()
+    # polish runs after the GA: keep 5% of the budget for it (it takes ~0.05 s at 50x50 here)
+    ga_deadline = deadline
+    if deadline is not None and params.polish:
+        ga_deadline = deadline - 0.05 * max(deadline - t_setup, 0.0)
     legs = leg_costs(field, params.candidates, params.dense_max_targets)
     cost = make_tour_cost(field, legs)
     n = field.n_targets
@@ -134,6 +138,9 @@ def run_long(
             f"perturbed (second-nearest with p={params.seed_noise})"
         ),
         "fitness": f"leg-sum ({cost.unit}, {'dense' if legs.dense.shape[0] else 'sparse'})",
+        # Not silent: until make_tour_cost knows the field's motion model, say what it optimises.
+        "fitness_motion": "paper (leg times)",
+        "field_motion": str(field.drone.motion),
         "nn_cost": float(seed_costs[0]),
         "seed_best_cost": best.cost,
         "setup_s": time.perf_counter() - t_setup,
@@ -178,8 +185,19 @@ def run_long(
         kicks[hit, 0] = rng.integers(0, legs.cand.shape[1], size=int(hit.sum()))
         kicks[hit, 1] = rng.integers(0, n, size=int(hit.sum()))
         order = rng.permuted(np.tile(np.arange(n, dtype=np.int64), (rows.size, 1)), axis=1)
-        made = ga_ops.local_moves(*legs.args(), tours, rows, order, kicks, params.local_passes)
-        best.moves += int(made.sum())
+        # In chunks, so that a generation of long tours cannot run far past the deadline: the
+        # children left when it comes keep their crossover form (and the run stops).
+        chunk = max(1, rows.size // 8)
+        for lo in range(0, rows.size, chunk):
+            t0 = time.perf_counter()
+            sel = rows[lo : lo + chunk]
+            made = ga_ops.local_moves(
+                *legs.args(), tours, sel, order[sel], kicks[sel], params.local_passes
+            )
+            best.moves += int(made.sum())
+            now = time.perf_counter()
+            if ga_deadline is not None and now + (now - t0) >= ga_deadline:
+                break
         return genes_of(tours)
 
     last = [time.perf_counter()]
@@ -188,13 +206,13 @@ def run_long(
         best.generation += 1
         now = time.perf_counter()
         step, last[0] = now - last[0], now
-        if deadline is not None and now + step >= deadline:
+        if ga_deadline is not None and now + step >= ga_deadline:
             return "stop"
         return None
 
     generations_run = 0
     # The set-up (candidate lists, dense matrix, seeding) may already have used the budget.
-    if deadline is None or time.perf_counter() + 2 * info["setup_s"] / 3 < deadline:
+    if ga_deadline is None or time.perf_counter() + 2 * info["setup_s"] / 3 < ga_deadline:
         ga = pygad.GA(
             num_generations=params.generations,
             num_parents_mating=params.parents,
