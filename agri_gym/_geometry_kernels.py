@@ -226,6 +226,31 @@ def _via_corners(
     return best
 
 
+@njit(cache=True)
+def best_corner_pair(
+    a: int,
+    b: int,
+    indptr: np.ndarray,
+    corner: np.ndarray,
+    length: np.ndarray,
+    dist: np.ndarray,
+) -> tuple[int, int]:
+    """The corners ``(c1, c2)`` of the shortest blocked leg ``a -> b`` (``-1`` if none)."""
+    best = np.inf
+    best_c1 = -1
+    best_c2 = -1
+    for i in range(indptr[a], indptr[a + 1]):
+        c1 = corner[i]
+        la = length[i]
+        for j in range(indptr[b], indptr[b + 1]):
+            total = (la + dist[c1, corner[j]]) + length[j]
+            if total < best:
+                best = total
+                best_c1 = c1
+                best_c2 = corner[j]
+    return best_c1, best_c2
+
+
 @njit(cache=True, parallel=True)
 def pair_distances(
     pa: np.ndarray,

@@ -33,7 +33,6 @@ half-integers, so crossings are computed to ~1e-15), compiled with numba.
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from functools import cached_property
@@ -244,18 +243,7 @@ class Geometry:
             return [a, b]
         indptr, corner, length = self.views
         cg = self.corners
-        best = math.inf
-        best_pair = (-1, -1)
-        for i in range(indptr[pa], indptr[pa + 1]):
-            c1 = int(corner[i])
-            row = cg.dist[c1]
-            for j in range(indptr[pb], indptr[pb + 1]):
-                c2 = int(corner[j])
-                total = length[i] + row[c2] + length[j]
-                if total < best:
-                    best = total
-                    best_pair = (c1, c2)
-        c1, c2 = best_pair
+        c1, c2 = (int(c) for c in kern.best_corner_pair(pa, pb, indptr, corner, length, cg.dist))
         if c1 < 0:
             raise ValueError(f"no path between target positions {pa} and {pb}")
         chain = [c2]

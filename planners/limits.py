@@ -57,7 +57,7 @@ def _split_plan(base_plan: Any) -> Any:
 
 def _reduce(self: Any) -> tuple[Any, tuple[Any]]:
     base = type(self).__mro__[1]
-    plain = base.__new__(base)
+    plain: Any = object.__new__(base)
     plain.__dict__.update(self.__dict__)
     return with_limits, (plain,)
 

@@ -29,6 +29,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     field.nearest_targets(2)
     field.distance_matrix_m  # noqa: B018
 
+
 #: 3x3 with a no-fly centre. Targets 0,1,2,3,5,6,7,8 (8 of them), start 0.
 RING_ART = """
 S..
