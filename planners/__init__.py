@@ -1,7 +1,8 @@
 """Planners: every solver behind one interface, ``planners.make(name, **params)``.
 
 Planner modules are imported only when asked for, so ``import planners`` stays fast and heavy
-optional dependencies (amplify, torch, stable-baselines3, pygad, ortools) load lazily.
+optional dependencies (amplify, torch, stable-baselines3, pygad, ortools, elkai, fast_tsp) load
+lazily.
 """
 
 from __future__ import annotations
@@ -23,6 +24,9 @@ _REGISTRY: dict[str, str] = {
     "greedy": "planners.reference:GreedyPlanner",
     "exact": "planners.reference:ExactPlanner",
     "lkh": "planners.reference:LKHPlanner",
+    "fast-tsp": "planners.reference:FastTSPPlanner",
+    "ortools": "planners.reference:ORToolsPlanner",
+    "pyvrp": "planners.pyvrp_planner:PyVRPPlanner",
 }
 
 
@@ -38,7 +42,10 @@ def make(name: str, **params: Any) -> Planner:
     module_name, factory_name = _REGISTRY[name].split(":")
     factory = getattr(importlib.import_module(module_name), factory_name)
     planner: Planner = factory(**params)
-    return planner
+    from planners.limits import with_limits
+
+    # tank and battery: planners that plan one open path get route-first, split-second
+    return with_limits(planner)
 
 
 def engine_client(**params: Any) -> Any:

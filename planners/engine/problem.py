@@ -44,8 +44,9 @@ class PermBlock:
     Attributes:
         grid: ``(m, m)`` variable index of row ``r``, column ``c``; -1 where the model has no
             variable (that assignment is forbidden).
-        row_groups: index (in the input group list) of the group that is row ``r``.
-        col_groups: index of the group that is column ``c``.
+        row_groups: index (in the input group list) of the group that is row ``r``; -1 for a
+            block declared directly (``build_problem(permutation_blocks=...)``).
+        col_groups: index of the group that is column ``c`` (-1 likewise).
     """
 
     grid: IntArray
@@ -142,6 +143,8 @@ def build_problem(
     quadratic: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
     one_hot: Sequence[ArrayLike] = (),
     one_hot_weights: Sequence[float] | None = None,
+    permutation_blocks: Sequence[ArrayLike] = (),
+    symmetric_csr: tuple[IntArray, IntArray, FloatArray] | None = None,
 ) -> QuboProblem:
     """Build a :class:`QuboProblem` from coefficient arrays and one-hot groups.
 
@@ -154,6 +157,16 @@ def build_problem(
         one_hot: groups of variable indices that must hold exactly one 1.
         one_hot_weights: penalty weight of each group, used only for a group whose overlap
             structure cannot be kept by moves (default 1, like Amplify's own default).
+        permutation_blocks: ``(m, m)`` grids of variable indices declared to be permutation
+            matrices (every row and every column one-hot), taken as blocks as they are: the
+            structure search over ``one_hot`` groups costs Python work per group, which a
+            caller that builds hundreds of small path QUBOs at once already knows the answer
+            to. Their variables may not appear in ``one_hot``.
+        symmetric_csr: the couplings already as the kernels keep them, ``(indptr, indices,
+            data)``: each pair ``v x_i x_j`` stored both ways with its full coefficient ``v``,
+            sorted columns, no diagonal.
+            Replaces ``quadratic``; skips the sort of millions of terms that path QUBOs, whose
+            layout is known, do not need. Not checked beyond shapes and ranges.
 
     Raises:
         ValueError: bad sizes, out-of-range indices, empty or repeated-variable groups.
@@ -198,9 +211,11 @@ def build_problem(
     if len(weights) != len(groups):
         raise ValueError("one_hot_weights must have one weight per group")
 
+    declared = _declared_blocks(permutation_blocks, groups, n)
     fixed_vals = np.full(n, -1, dtype=np.int8)
     reduced, orig = _presolve_groups(groups, fixed_vals)
     blocks, one_way, pen_reduced = _classify_groups(n, reduced)
+    blocks = declared + blocks
     penalized = [orig[k] for k in pen_reduced]
     # Groups that cannot be kept by moves become weight * (sum x - 1)^2
     #   = weight * (2 sum_{a<b} x_a x_b - sum x_a + 1), over their full variable list.
@@ -220,7 +235,17 @@ def build_problem(
     diag = qi == qj
     np.add.at(h, qi[diag], qv[diag])
     qi, qj, qv = qi[~diag], qj[~diag], qv[~diag]
-    indptr, indices, data = _symmetric_csr(n, qi, qj, qv)
+    if symmetric_csr is None:
+        indptr, indices, data = _symmetric_csr(n, qi, qj, qv)
+    else:
+        if qi.size:
+            raise ValueError("give either quadratic terms or symmetric_csr, not both")
+        indptr = np.asarray(symmetric_csr[0], dtype=np.int64)
+        indices = np.asarray(symmetric_csr[1], dtype=np.int64)
+        data = np.asarray(symmetric_csr[2], dtype=np.float64)
+        if indptr.shape != (n + 1,) or indices.shape != data.shape or indptr[-1] != data.size:
+            raise ValueError("symmetric_csr has inconsistent shapes")
+        _check_range(indices, n, "symmetric_csr")
 
     in_group = np.zeros(n, dtype=bool)
     for blk in blocks:
@@ -244,6 +269,31 @@ def build_problem(
         fixed=fixed,
         fixed_values=fixed_vals[fixed].astype(np.int8),
     )
+
+
+def _declared_blocks(grids: Sequence[ArrayLike], groups: list[IntArray], n: int) -> list[PermBlock]:
+    """Validate caller-declared permutation blocks (full square grids, disjoint variables)."""
+    out: list[PermBlock] = []
+    seen = np.zeros(n, dtype=bool)
+    for g in groups:
+        seen[g] = True
+    for k, raw in enumerate(grids):
+        grid = np.asarray(raw)
+        if grid.ndim != 2 or grid.shape[0] != grid.shape[1] or grid.shape[0] == 0:
+            raise ValueError(f"permutation block {k} must be a non-empty square grid")
+        if not np.issubdtype(grid.dtype, np.integer):
+            raise ValueError(f"permutation block {k} must hold integer variable indices")
+        grid = grid.astype(np.int64)
+        flat = grid.ravel()
+        _check_range(flat, n, f"permutation block {k}")
+        if np.any(seen[flat]) or np.unique(flat).size != flat.size:
+            raise ValueError(
+                f"permutation block {k} shares a variable with another block or one-hot group"
+            )
+        seen[flat] = True
+        none = np.full(grid.shape[0], -1, dtype=np.int64)
+        out.append(PermBlock(grid=grid, row_groups=none, col_groups=none.copy()))
+    return out
 
 
 def _presolve_groups(
