@@ -164,9 +164,12 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
 
     ## Rewards
     Minus the flight time of each leg in seconds, so the undiscounted return of a complete
-    episode is ``-score_tour(field, tour).flight_time_s``. An invalid action gives
-    ``-invalid_action_penalty_s`` (by default the longest leg, or its upper bound above
-    :data:`DENSE_LIMIT` targets, so it is never cheaper than a valid move).
+    episode is ``-score_tour(field, tour).flight_time_s`` under the paper's model
+    (``motion="paper"``, no tank or battery). Stop-and-turn flight and sorties are not in the
+    env yet: on such a field it warns and still rewards distance / speed legs of one open path
+    (the RL planner only rolls the policy out; the benchmark re-scores every tour). An invalid
+    action gives ``-invalid_action_penalty_s`` (by default the longest leg, or its upper bound
+    above :data:`DENSE_LIMIT` targets, so it is never cheaper than a valid move).
 
     ## Starting State
     The UAV at the start cell, which counts as covered. With ``field_generator`` set, every
@@ -287,12 +290,10 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             )
         drone = field.drone
         if drone.motion != "paper" or drone.tank_l is not None or drone.battery_s is not None:
-            # rewards are distance / speed legs of one open path: anything else would make the
-            # return disagree with score_tour
-            raise ValueError(
-                "the env flies the paper's model only (motion='paper', no tank or battery "
-                f"limit), got motion={drone.motion!r}, tank_l={drone.tank_l!r}, "
-                f"battery_s={drone.battery_s!r}"
+            gym.logger.warn(
+                "AgriSprayEnv rewards the paper model's legs of one open path (distance / "
+                f"speed); this field flies motion={drone.motion!r}, tank_l={drone.tank_l!r}, "
+                f"battery_s={drone.battery_s!r}, so the return is not minus score_tour's time"
             )
         self.field = field
         self._speed = field.drone.speed_mps

@@ -558,9 +558,13 @@ def test_scale_field_in_window_mode():
     ],
     ids=["stop-and-turn", "tank", "battery"],
 )
-def test_models_the_env_does_not_fly_yet_are_refused(drone):
-    with pytest.raises(ValueError, match="paper"):
-        AgriSprayEnv(Field.rectangle(4, 4, drone=drone))
+def test_models_the_env_does_not_fly_yet_are_flagged(drone):
+    fld = Field.rectangle(4, 4, drone=drone)
+    with pytest.warns(UserWarning, match="paper model"):
+        env = AgriSprayEnv(fld)
+    env.reset(seed=0)
+    _, reward, *_ = env.step(1)
+    assert reward == pytest.approx(-1.0)  # still the paper's leg: 5 m at 5 m/s
 
 
 def test_window_env_pickles_mid_episode(ring_field):
