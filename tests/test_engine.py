@@ -397,3 +397,20 @@ def test_declared_permutation_blocks_and_warm_start() -> None:
         anneal(problem, num_sweeps=5, device="cpu", initial_state=np.ones(18))
     with pytest.raises(ValueError, match="shares a variable"):
         build_problem(9, permutation_blocks=[np.arange(9).reshape(3, 3)], one_hot=[[0, 1]])
+
+
+def test_sparse_row_pairs_match_the_dense_mask() -> None:
+    from planners.engine.cpu import row_pair_mask, row_pairs_sparse
+
+    rng = np.random.default_rng(5)
+    n, n_rows = 60, 12
+    var_row = rng.integers(-1, n_rows, size=n)
+    i = rng.integers(0, n, size=150)
+    j = rng.integers(0, n, size=150)
+    keep = i != j
+    problem = build_problem(n, quadratic=(i[keep], j[keep], np.ones(int(keep.sum()))))
+    order = np.argsort(var_row, kind="stable").astype(np.int64)
+    pa, pb = row_pairs_sparse(problem.indptr, problem.indices, var_row, order, n_rows)
+    got = sorted(zip(pa.tolist(), pb.tolist(), strict=True))
+    ma, mb = np.nonzero(row_pair_mask(problem.indptr, problem.indices, var_row, n_rows))
+    assert got == list(zip(ma.tolist(), mb.tolist(), strict=True))

@@ -14,7 +14,10 @@ separated by one fixed position, so every window has a fixed head and tail that 
 window moves; all windows of a round are one batched QUBO (disjoint permutation blocks), and a
 window's new order is kept only if it is strictly cheaper, so the tour never gets worse. The
 cut points shift by ``k // 3 + 1`` every round; after a full cycle of shifts with no
-improvement ``k`` grows by ``window_step`` (up to ``max_window``).
+improvement ``k`` grows by ``window_step`` (up to ``max_window``). Every other round is a
+round of two-segment windows (:mod:`planners.decompose.pairs`): two stretches that are
+neighbours in the field but far apart on the tour, the stretch between them contracted into
+one virtual item, so that cells can move between distant tour positions.
 
 Why this design: every step is a small permutation QUBO of the paper's form (``k ** 2``
 variables, at most ``block_size ** 2`` = 625 by default, far under Amplify AE's 8,192 free
@@ -22,9 +25,9 @@ limit), so the paper's solver does all the optimisation, and many sub-problems s
 (per-call overhead is paid once per level or round, not per sub-problem). Tiles follow the
 grid, so the construction is already close (consecutive cells of a tile are neighbours); the
 windows fix the joins between tiles and the entry/exit choices, which is where the
-construction loses. What windows cannot do is move a cell far along the tour (a 2-opt move
-between distant positions): that is the gap left; ``polish="2opt"`` is the labelled classical
-variant for comparison.
+construction loses. What they cannot do is reverse a long stretch (a 2-opt move between
+distant positions): that is part of the gap left (measured numbers in docs/qubo_scale.md);
+``polish="2opt"`` is the labelled classical variant for comparison.
 
 The path cost is generic: pair costs from :class:`~planners.decompose.subqubo.PathCost` and an
 optional ``turn(a, b, c)`` over three consecutive cells; turn terms go to the QUBOs as degree-3
@@ -69,6 +72,7 @@ class DecomposeSettings:
         window_step: growth of ``k`` after a cycle without improvement.
         construct_share: share of the budget for the construction.
         round_s: longest search of one window round.
+        parity: choose tile exits of the chessboard colour a unit-step path needs.
         pair_segment: length of each segment of a two-segment window (0: none); see
             :mod:`planners.decompose.pairs`.
         polish: ``None`` or ``"2opt"`` (classical, labelled; off by default).
@@ -82,6 +86,7 @@ class DecomposeSettings:
     construct_share: float = 0.3
     round_s: float = 1.0
     pair_segment: int = 5
+    parity: bool = True
     polish: str | None = None
 
     def __post_init__(self) -> None:
@@ -301,7 +306,7 @@ def _construct(run: _Run) -> IntArray:
         cent = cents[j]
         members = [np.flatnonzero(parent == g) for g in range(int(parent.max()) + 1)]
         colour = None
-        if j == 0:
+        if j == 0 and s.parity:
             cells = np.asarray(field.targets, dtype=np.int64)
             colour = (cells // field.cols + cells % field.cols) % 2
         entries, exits = _entries_exits(seq, members, cent, start_at[j], colour)

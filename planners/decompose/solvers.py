@@ -100,7 +100,6 @@ def _pick(
         if ok.shape[0] == 0:
             orders.append(None)
             continue
-        ok = np.unique(ok, axis=0)
         vals = path_cost(sub, ok) if path_cost is not None else order_costs(c, ok)
         i = int(np.argmin(vals))
         orders.append(ok[i])

@@ -168,11 +168,12 @@ def pack(problem: QuboProblem) -> _Packed:
 
         pa, pb = np.nonzero(row_pair_mask(problem.indptr, problem.indices, var_row, n_rows))
     else:
-        src = np.repeat(np.arange(problem.n), np.diff(problem.indptr))
-        ra, rb = var_row[src], var_row[problem.indices]
-        keep = (ra >= 0) & (rb >= 0) & (ra != rb)
-        pairs = np.unique(ra[keep] * n_rows + rb[keep])
-        pa, pb = pairs // n_rows, pairs % n_rows
+        from planners.engine.cpu import row_pairs_sparse
+
+        order = np.argsort(var_row, kind="stable").astype(np.int64)
+        pa, pb = row_pairs_sparse(problem.indptr, problem.indices, var_row, order, n_rows)
+        key = np.argsort(pa * n_rows + pb, kind="stable")
+        pa, pb = pa[key], pb[key]
     rcptr = np.zeros(n_rows + 1, dtype=np.int64)
     np.add.at(rcptr, pa + 1, 1)
     np.cumsum(rcptr, out=rcptr)

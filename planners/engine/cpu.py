@@ -857,6 +857,43 @@ def row_pair_mask(indptr, indices, var_row, n_rows):  # type: ignore[no-untyped-
 
 
 @njit(cache=True)
+def row_pairs_sparse(indptr, indices, var_row, order, n_rows):  # type: ignore[no-untyped-def]
+    """Distinct coupled row pairs ``(g, g2)``, ``g2 != g``, in O(couplings) memory and time.
+
+    ``order`` lists the variables sorted by row, so each row's variables are visited together
+    and a per-row marker finds its distinct partner rows (the ``n_rows^2`` mask of
+    :func:`row_pair_mask` would take gigabytes for batches of thousands of small blocks).
+    Pairs come out grouped by ``g``; partner rows are not sorted.
+    """
+    seen = np.full(n_rows, -1, dtype=np.int64)
+    cap = 16
+    pa = np.empty(cap, dtype=np.int64)
+    pb = np.empty(cap, dtype=np.int64)
+    count = 0
+    for t in range(order.shape[0]):
+        v = order[t]
+        g = var_row[v]
+        if g < 0:
+            continue
+        for p in range(indptr[v], indptr[v + 1]):
+            g2 = var_row[indices[p]]
+            if g2 >= 0 and g2 != g and seen[g2] != g:
+                seen[g2] = g
+                if count == cap:
+                    cap *= 2
+                    na = np.empty(cap, dtype=np.int64)
+                    nb = np.empty(cap, dtype=np.int64)
+                    na[:count] = pa[:count]
+                    nb[:count] = pb[:count]
+                    pa = na
+                    pb = nb
+                pa[count] = g
+                pb[count] = g2
+                count += 1
+    return pa[:count].copy(), pb[:count].copy()
+
+
+@njit(cache=True)
 def fill_dense(indptr, indices, data, var_row, var_col, rcptr, rcind, doff, rm, dd):  # type: ignore[no-untyped-def]
     """Scatter the CSR couplings between different block rows into the dense row-pair blocks.
 
