@@ -239,6 +239,7 @@ class _Run:
         limit_s: float,
         costs: list[BlockCosts] | None = None,
     ) -> BatchResult:
+        t_call = time.perf_counter()
         if costs is None:
             costs = block_costs_many(subs, pair)
         path_cost = self._path_cost if (self.turn is not None and pair is self.cost.pairs) else None
@@ -246,7 +247,7 @@ class _Run:
         res = self.solver.solve(
             subs, costs, time_limit_s=limit, seed=self.seed(), turn=self.turn, path_cost=path_cost
         )
-        self.overhead_s = max(0.0, res.call_s - res.solver_s)
+        self.overhead_s = max(0.0, time.perf_counter() - t_call - res.solver_s)
         self.stats.add(stage, subs, res)
         res.extra["costs"] = costs
         return res
@@ -403,10 +404,11 @@ def _windows(run: _Run, tour: IntArray) -> tuple[IntArray, list[dict[str, Any]]]
     k = min(s.window, max(n - 1, 1))
     shift = 0
     idle = 0  # rounds in a row without an improvement
-    last_round_s = 0.0
     while n >= 4:
         left = run.remaining()
-        if left < max(0.02, 1.2 * last_round_s):
+        # A round's search adapts to what is left; its set-up and decoding do not, so stop
+        # when they (as the last round measured them) would not fit with a minimal search.
+        if left < 0.03 + 1.3 * run.overhead_s:
             break
         r0 = time.perf_counter()
         stride = k + 1
