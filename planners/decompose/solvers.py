@@ -111,7 +111,9 @@ class EngineSolver:
     """The local engine's Amplify client on the engine's own arrays (no model conversion).
 
     Args:
-        num_replicas: engine replicas (default: the engine's).
+        num_replicas: engine replicas (default 4 on the CPU: warm-started small blocks gain
+            more from sweeps than from more hot replicas, +0.48% against +0.57% mean gap at
+            irregular 20x20 in 2 s over 4 seeds; the engine's own default on a GPU).
         num_sweeps: optional work bound per call (the time limit still applies).
         device: the engine's device.
     """
@@ -145,10 +147,15 @@ class EngineSolver:
             )
         t0 = time.perf_counter()
         problem, offsets = engine_problem(costs)
+        from planners.engine.anneal import resolve_device
+
+        replicas = self.num_replicas
+        if replicas is None and resolve_device(self.device) == "cpu":
+            replicas = 4
         client = engine_client(
             time_limit_s=max(time_limit_s, 1e-3),
             num_sweeps=self.num_sweeps,
-            num_replicas=self.num_replicas,
+            num_replicas=replicas,
             seed=seed,
             device=self.device,
         )
