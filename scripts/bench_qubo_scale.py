@@ -69,6 +69,11 @@ def _fast_tsp_tour(field: Any, seconds: float) -> tuple[tuple[int, ...], float]:
 def child(spec: str) -> dict[str, Any]:
     """Run one planner on one field (in this process); a result row."""
     name, planner, limit_s = spec.split(":")
+    # Sets OMP_WAIT_POLICY=passive before the field's geometry kernels start OpenMP: with the
+    # default spin-then-sleep policy every engine launch costs milliseconds on a loaded
+    # machine, which cut the decomposition's work by half or more here.
+    import planners.engine  # noqa: F401
+
     field = _field(name)
     field.nearest_targets(24)  # the field's candidate lists: part of the field, not the plan
     row: dict[str, Any] = {"field": name, "targets": field.n_targets, "planner": planner}
