@@ -72,7 +72,7 @@ def child(spec: str) -> dict[str, Any]:
     # Sets OMP_WAIT_POLICY=passive before the field's geometry kernels start OpenMP: with the
     # default spin-then-sleep policy every engine launch costs milliseconds on a loaded
     # machine, which cut the decomposition's work by half or more here.
-    import planners.engine  # noqa: F401
+    import planners.engine
 
     field = _field(name)
     field.nearest_targets(24)  # the field's candidate lists: part of the field, not the plan

@@ -10,7 +10,6 @@ from __future__ import annotations
 # The engine's import sets OMP_WAIT_POLICY=passive, which only counts if it happens before
 # any numba kernel (the field geometry's included) starts OpenMP.
 import planners.engine  # noqa: F401
-
 from planners.decompose.core import DecomposeSettings, decompose, default_budget_s, make_settings
 from planners.decompose.solvers import (
     AmplifySolver,
