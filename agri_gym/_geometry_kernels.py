@@ -15,9 +15,15 @@ A segment is *visible* unless it
 from __future__ import annotations
 
 import math
+import os
 
-import numpy as np
-from numba import njit, prange
+# Busy-waiting OpenMP threads make every parallel launch cost milliseconds on a loaded machine;
+# the policy is read once, when the runtime starts (the engine sets the same, see
+# planners/engine/__init__.py), so it is set before the first kernel of either runs.
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+
+import numpy as np  # noqa: E402
+from numba import njit, prange  # noqa: E402
 
 _TIE = 1e-10
 
