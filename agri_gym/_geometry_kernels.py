@@ -22,8 +22,8 @@ import os
 # planners/engine/__init__.py), so it is set before the first kernel of either runs.
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
-import numpy as np  # noqa: E402
-from numba import njit, prange  # noqa: E402
+import numpy as np
+from numba import njit, prange
 
 _TIE = 1e-10
 
