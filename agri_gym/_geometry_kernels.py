@@ -15,6 +15,12 @@ A segment is *visible* unless it
 from __future__ import annotations
 
 import math
+import os
+
+# Busy-waiting OpenMP threads make every parallel launch cost milliseconds on a loaded machine;
+# the policy is read once, when the runtime starts (the engine sets the same, see
+# planners/engine/__init__.py), so it is set before the first kernel of either runs.
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 import numpy as np
 from numba import njit, prange
