@@ -257,6 +257,32 @@ def best_corner_pair(
     return best_c1, best_c2
 
 
+@njit(cache=True)
+def one_distance(
+    pa: int,
+    pb: int,
+    centres: np.ndarray,
+    blocked: np.ndarray,
+    real: np.ndarray,
+    indptr: np.ndarray,
+    corner: np.ndarray,
+    length: np.ndarray,
+    dist: np.ndarray,
+) -> float:
+    """One leg's flight distance, serially (no thread pool to wake for a single leg)."""
+    a = min(pa, pb)
+    b = max(pa, pb)
+    if a == b:
+        return 0.0
+    ax = centres[a, 0]
+    ay = centres[a, 1]
+    bx = centres[b, 0]
+    by = centres[b, 1]
+    if visible(ax, ay, bx, by, blocked, real):
+        return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2)
+    return _via_corners(a, b, indptr, corner, length, dist)
+
+
 @njit(cache=True, parallel=True)
 def pair_distances(
     pa: np.ndarray,

@@ -12,6 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from agri_gym.field import DroneSpec, Field
+from agri_gym.flight_state import FlightState
 from agri_gym.observe import (
     CHANNELS,
     N_CHANNELS,
@@ -163,21 +164,31 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
     a field with obstacles. Per step, the rest is O(1) array updates and a copy of the mask.
 
     ## Rewards
-    Minus the flight time of each leg in seconds, so the undiscounted return of a complete
-    episode is ``-score_tour(field, tour).flight_time_s`` under the paper's model
-    (``motion="paper"``, no tank or battery). Stop-and-turn flight and sorties are not in the
-    env yet: on such a field it warns and still rewards distance / speed legs of one open path
-    (the RL planner only rolls the policy out; the benchmark re-scores every tour). An invalid
-    action gives ``-invalid_action_penalty_s`` (by default the longest leg, or its upper bound
-    above :data:`DENSE_LIMIT` targets, so it is never cheaper than a valid move).
+    Minus the increase of the scored time of the tour so far (scored as if it ended there,
+    :mod:`agri_gym.flight_state`), so the undiscounted return of a complete episode is minus
+    :func:`agri_gym.score_tour`'s ``mission_time_s`` (``flight_time_s`` when nothing is
+    limited) under the field's motion model. Under ``"paper"`` that is each leg's distance /
+    speed; under ``"stop-and-turn"`` a leg that carries a straight run on costs less than one
+    that turns. With a tank or battery, returning to the station also costs the turnaround.
+    An invalid action gives ``-invalid_action_penalty_s`` (by default the longest leg, or its
+    upper bound above :data:`DENSE_LIMIT` targets, so it is never cheaper than a valid move).
+
+    ## Sorties (``DroneSpec(tank_l=..., battery_s=...)``)
+    The action on the start cell flies back to the station, lands, refills and swaps
+    (offered once the sortie has sprayed a target). A target is offered only if its dose fits
+    what is left in the tank and the UAV can still get home on the battery (exact under the
+    paper model; under stop-and-turn each remaining leg is timed rest to rest, never less
+    than the truth); when none fits, only the return is. The step that covers the last target
+    also flies home and lands. On limited fields the mask is recomputed every step (one row of
+    legs from the UAV: O(targets)).
 
     ## Starting State
     The UAV at the start cell, which counts as covered. With ``field_generator`` set, every
     ``reset`` draws a new field from ``self.np_random`` (seeded by ``reset(seed=...)``).
 
     ## Episode End
-    Terminated when every target is covered; truncated after ``max_episode_steps`` steps
-    (default ``4 * H * W``).
+    Terminated when every target is covered (with sorties: and the UAV is back at the
+    station); truncated after ``max_episode_steps`` steps (default ``4 * H * W``).
 
     ## Arguments
     ``field`` (a :class:`Field`) or ``rows``, ``cols``, ``cell_width_m``, ``speed``, ``start``
@@ -192,7 +203,8 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
     ## Info
     ``action_mask``, ``flight_time_s`` (so far), ``coverage``, ``tour`` (so far, a
     :class:`TourView`: equal to the tuple of cells, O(1) per step), ``invalid_actions``,
-    ``invalid_action`` (this step's), ``heading`` (as in the window observation), ``field``.
+    ``invalid_action`` (this step's), ``heading`` (as in the window observation), ``field``,
+    ``mission_time_s`` and ``sorties`` (so far).
 
     ## Version History
     * v0: initial version; the ``window`` observation, non-integer actions as invalid actions
@@ -289,12 +301,8 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
                 f"field {field.rows}x{field.cols} does not fit the {canvas_h}x{canvas_w} canvas"
             )
         drone = field.drone
-        if drone.motion != "paper" or drone.tank_l is not None or drone.battery_s is not None:
-            gym.logger.warn(
-                "AgriSprayEnv rewards the paper model's legs of one open path (distance / "
-                f"speed); this field flies motion={drone.motion!r}, tank_l={drone.tank_l!r}, "
-                f"battery_s={drone.battery_s!r}, so the return is not minus score_tour's time"
-            )
+        # stop-and-turn time and sorties need the running flight; the paper's open path does not
+        self._flight = FlightState(field) if drone.motion != "paper" or drone.limited else None
         self.field = field
         self._speed = field.drone.speed_mps
         targets = np.asarray(field.targets, dtype=np.int64)
@@ -322,6 +330,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._target_canvas = self._canvas_of_cell[targets]
         self._target_pos_of_canvas = np.full(canvas_h * canvas_w, -1, dtype=np.int64)
         self._target_pos_of_canvas[self._target_canvas] = np.arange(field.n_targets)
+        self._station_action = int(self._canvas_of_cell[field.start])
         self._t_row, self._t_col = (v.tolist() for v in np.divmod(targets, field.cols))
         self._observer.set_field(self)
 
@@ -372,6 +381,9 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._mask = np.zeros(self._target_pos_of_canvas.size, dtype=np.bool_)
         self._mask[self._target_canvas] = True
         self._mask[self._target_canvas[start_pos]] = False
+        self._sorties = 1
+        if self._flight is not None:
+            self._flight.reset()
         self._observer.reset(self)
 
     # ------------------------------------------------------------------------------ gym API
@@ -395,7 +407,11 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             if a is not None and 0 <= a < self._target_pos_of_canvas.size
             else -1
         )
-        if pos >= 0 and self._uncovered[pos]:
+        limited = self._flight is not None and self._flight.limited
+        if limited and a is not None and a == self._station_action and self._mask[a]:
+            reward = -self._return_to_station()
+            self._last_invalid = False
+        elif pos >= 0 and self._uncovered[pos] and (not limited or self._mask[a]):
             reward = -self._fly(pos, a)  # type: ignore[arg-type]
             self._last_invalid = False
         else:
@@ -418,9 +434,59 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._tour.append(int(self._targets[pos]))
         self._observer.moved(self, prev, pos)
         leg = self._leg(prev, pos)
-        self._flight_time += leg
         self._set_heading(prev, pos)
-        return leg
+        if self._flight is None:
+            self._flight_time += leg
+            return leg
+        flight = self._flight
+        a_cell, b_cell = int(self._targets[prev]), int(self._targets[pos])
+        added = flight.fly(a_cell, b_cell, leg * self._speed)
+        flight.visit(pos)
+        if flight.limited and self._n_uncovered == 0:
+            # the last target: fly home and land, the mission ends at the station
+            home = self.field.leg_distance_m(b_cell, self.field.start)
+            added += flight.fly(b_cell, self.field.start, home)
+            flight.land()
+            self._tour.append(self.field.start)
+            self._current_pos = int(self.field.target_position[self.field.start])
+        self._flight_time = flight.time_s
+        if flight.limited:
+            self._update_sortie_mask()
+        return added
+
+    def _return_to_station(self) -> float:
+        """Fly home, land, refill and swap: the time it adds, the turnaround included."""
+        flight = self._flight
+        if flight is None:  # only reachable on limited fields
+            raise RuntimeError("no sorties on a field without tank or battery")
+        here = int(self._targets[self._current_pos])
+        start_pos = int(self.field.target_position[self.field.start])
+        added = flight.fly(
+            here, self.field.start, self.field.leg_distance_m(here, self.field.start)
+        )
+        flight.land()
+        flight.new_sortie()
+        self._set_heading(self._current_pos, start_pos)
+        self._current_pos = start_pos
+        self._tour.append(self.field.start)
+        self._sorties += 1
+        self._flight_time = flight.time_s
+        self._update_sortie_mask()
+        return added + self.field.drone.turnaround_s
+
+    def _update_sortie_mask(self) -> None:
+        """Targets that fit the tank and the battery from here, plus the return home."""
+        flight = self._flight
+        if flight is None:
+            raise RuntimeError("no sorties on a field without tank or battery")
+        self._mask[:] = False
+        candidates = np.flatnonzero(self._uncovered)
+        if candidates.size:
+            legs = self._leg_times(self._current_pos, candidates)
+            fit = flight.fits(self._current_pos, candidates, legs)
+            self._mask[self._target_canvas[candidates[fit]]] = True
+            if flight.sortie_targets > 0:
+                self._mask[self._station_action] = True
 
     def _set_heading(self, prev: int, pos: int) -> None:
         # The chord, not the last segment of an obstacle detour: that needs the leg's polyline
@@ -442,6 +508,9 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         return {
             "action_mask": self._mask.copy(),
             "flight_time_s": self._flight_time,
+            "mission_time_s": self._flight_time
+            + self.field.drone.turnaround_s * (self._sorties - 1) * self.field.drone.limited,
+            "sorties": self._sorties,
             "coverage": 1.0 - self._n_uncovered / self.field.n_targets,
             "tour": TourView(self._tour, len(self._tour)),
             "invalid_actions": self._invalid,

@@ -458,6 +458,21 @@ class Field:
             return self._dist[pa, pb] * self.cell_width_m
         return self._geometry.pair_distances(pa, pb) * self.cell_width_m
 
+    def leg_distance_m(self, a: int, b: int) -> float:
+        """Obstacle-aware flight distance in metres of one leg between two target cells.
+
+        The scalar form of :meth:`leg_distances_m` (the same value), for callers that fly one
+        leg at a time (the env's step): no arrays, no thread pool.
+        """
+        pos = self.target_position
+        n = self.n_cells
+        if not (0 <= a < n and 0 <= b < n) or pos[a] < 0 or pos[b] < 0:
+            raise ValueError(f"leg_distance_m: cells {a} and {b} must both be targets")
+        pa, pb = int(pos[a]), int(pos[b])
+        if "_dist" in self.__dict__:
+            return float(self._dist[pa, pb]) * self.cell_width_m
+        return self._geometry.one_distance(pa, pb) * self.cell_width_m
+
     def nearest_targets(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Candidate lists: the ``k`` nearest other targets of every target by flight distance.
 

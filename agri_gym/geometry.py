@@ -33,6 +33,7 @@ half-integers, so crossings are computed to ~1e-15), compiled with numba.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from functools import cached_property
@@ -146,6 +147,26 @@ class Geometry:
             corner,
             length,
             self.corners.dist,
+        )
+
+    def one_distance(self, pa: int, pb: int) -> float:
+        """The distance (cell units) of one leg between target positions, without batching."""
+        if not self.has_obstacles:
+            dx, dy = self.centres[pa] - self.centres[pb]
+            return math.sqrt(dx * dx + dy * dy)
+        indptr, corner, length = self.views
+        return float(
+            _kernels().one_distance(
+                pa,
+                pb,
+                self.centres,
+                self.blocked,
+                self.real,
+                indptr,
+                corner,
+                length,
+                self.corners.dist,
+            )
         )
 
     def dense(self) -> np.ndarray:

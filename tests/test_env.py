@@ -549,24 +549,6 @@ def test_scale_field_in_window_mode():
     assert total == pytest.approx(-score_tour(fld, tuple(info["tour"])).flight_time_s)
 
 
-@pytest.mark.parametrize(
-    "drone",
-    [
-        agri_gym.DroneSpec(motion="stop-and-turn"),
-        agri_gym.DroneSpec(tank_l=10.0),
-        agri_gym.DroneSpec(battery_s=400.0),
-    ],
-    ids=["stop-and-turn", "tank", "battery"],
-)
-def test_models_the_env_does_not_fly_yet_are_flagged(drone):
-    fld = Field.rectangle(4, 4, drone=drone)
-    with pytest.warns(UserWarning, match="paper model"):
-        env = AgriSprayEnv(fld)
-    env.reset(seed=0)
-    _, reward, *_ = env.step(1)
-    assert reward == pytest.approx(-1.0)  # still the paper's leg: 5 m at 5 m/s
-
-
 def test_window_env_pickles_mid_episode(ring_field):
     env = AgriSprayEnv(ring_field, observation="window", window=5)
     env.reset(seed=1)
