@@ -1,0 +1,176 @@
+"""The reference flight time of an instance: what every row's gap is measured against."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from agri_gym.field import CellKind, Field
+from planners.bench.instances import Instance, fresh_field
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference flight time of an instance, what gave it and whether it is proven optimal."""
+
+    instance: str
+    fingerprint: str
+    reference_s: float
+    reference: str
+    proven: bool
+    lower_bound_s: float
+    candidates: Mapping[str, Any] = field(default_factory=dict)
+    time_s: float = 0.0
+    motion: str = "paper"
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (the references.jsonl line)."""
+        return {
+            "instance": self.instance,
+            "fingerprint": self.fingerprint,
+            "reference_s": self.reference_s,
+            "reference": self.reference,
+            "proven": self.proven,
+            "lower_bound_s": self.lower_bound_s,
+            "candidates": dict(self.candidates),
+            "time_s": self.time_s,
+            "motion": self.motion,
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Reference:
+        """Inverse of :meth:`to_json`."""
+        return cls(
+            instance=str(data["instance"]),
+            fingerprint=str(data["fingerprint"]),
+            reference_s=float(data["reference_s"]),
+            reference=str(data["reference"]),
+            proven=bool(data["proven"]),
+            lower_bound_s=float(data["lower_bound_s"]),
+            candidates=dict(data.get("candidates", {})),
+            time_s=float(data.get("time_s", 0.0)),
+            motion=str(data.get("motion", "paper")),
+        )
+
+
+def _is_corner_rectangle(fld: Field) -> bool:
+    if any(k is not CellKind.TARGET for k in fld.kinds):
+        return False
+    r, c = fld.rc(fld.start)
+    return r in (0, fld.rows - 1) and c in (0, fld.cols - 1)
+
+
+def _proved_optimal(info: Mapping[str, Any]) -> bool:
+    for key in ("optimal", "proven_optimal", "proven"):
+        if key in info:
+            return bool(info[key])
+    status = str(info.get("status", "")).lower()
+    return status in ("optimal", "proven")
+
+
+# Reference solvers in order of preference when they tie.
+_REFERENCE_ORDER = ("exact", "rectangle", "fast-tsp", "lkh")
+#: Up to this many targets the reference runs ``exact`` and ``lkh``; above, the best of
+#: ``fast-tsp`` and ``lkh`` (both within ``big_time_limit_s``): exact search is hopeless there.
+EXACT_MAX_TARGETS = 150
+
+
+def _solvers(
+    fld: Field, exact_time_limit_s: float, big_time_limit_s: float, exact_max_targets: int
+) -> tuple[tuple[str, float | None], ...]:
+    if fld.n_targets <= exact_max_targets:
+        return (("exact", exact_time_limit_s), ("lkh", None))
+    return (("fast-tsp", big_time_limit_s), ("lkh", big_time_limit_s))
+
+
+def compute_reference(
+    instance: Instance,
+    *,
+    exact_time_limit_s: float = 60.0,
+    seed: int = 0,
+    big_time_limit_s: float = 30.0,
+    exact_max_targets: int = EXACT_MAX_TARGETS,
+) -> Reference:
+    """The instance's reference tour time: the best of its reference solvers.
+
+    Up to ``exact_max_targets`` targets: exact, the rectangle optimum and LKH; above: the best of
+    ``planners.make("fast-tsp")`` and ``planners.make("lkh")``, which a big rectangle flown from a
+    corner skips (its optimum is known).
+    Whatever gave it, a reference that meets the MST lower bound (1e-9 relative) is proven. A
+    solver that is not installed, not registered or fails on the field is skipped (its error is
+    recorded in ``candidates``).
+
+    The rectangle optimum ``(n - 1) w / v`` holds only under the paper's motion; under any
+    other, ``exact``'s proof counts only when its ``info["motion"]`` says it optimised the
+    field's model (until then it is a best-known tour like the others).
+    """
+    from agri_gym.tour import lower_bound_s, score_tour
+
+    t0 = time.perf_counter()
+    # a copy: its caches (the dense matrix the solvers share) go when the reference is done
+    fld = fresh_field(instance.field)
+    motion = str(fld.drone.motion)
+    lower = lower_bound_s(fld)
+    candidates: dict[str, Any] = {}
+    proven: dict[str, bool] = {}
+    values: dict[str, float] = {}
+    if motion == "paper" and _is_corner_rectangle(fld):
+        values["rectangle"] = (fld.n_targets - 1) * fld.cell_width_m / fld.drone.speed_mps
+        proven["rectangle"] = True
+        candidates["rectangle"] = {"flight_time_s": values["rectangle"]}
+    for name, limit in _solvers(fld, exact_time_limit_s, big_time_limit_s, exact_max_targets):
+        if proven and fld.n_targets > exact_max_targets:
+            # a big rectangle's optimum is already proven: its solvers would only burn time
+            candidates[name] = {"skipped": "the rectangle optimum is proven"}
+            continue
+        try:
+            import planners
+
+            result = planners.make(name).plan(fld, seed=seed, time_limit_s=limit)
+        except Exception as exc:  # a missing or failing reference is skipped, not fatal
+            candidates[name] = {"error": f"{type(exc).__name__}: {exc}"}
+            continue
+        score = score_tour(fld, result.tour) if result.tour else None
+        if score is None or not score.valid:
+            candidates[name] = {"error": "no valid tour", "feasible": False}
+            continue
+        values[name] = score.flight_time_s
+        same_model = motion == "paper" or result.info.get("motion") == motion
+        proven[name] = name == "exact" and same_model and _proved_optimal(result.info)
+        candidates[name] = {
+            "flight_time_s": score.flight_time_s,
+            "proven": proven[name],
+            "wall_time_s": result.wall_time_s,
+            "time_limit_s": limit,
+        }
+    elapsed = time.perf_counter() - t0
+    if not values:
+        return Reference(
+            instance.name,
+            instance.fingerprint,
+            lower,
+            "mst-bound",
+            False,
+            lower,
+            candidates,
+            elapsed,
+            motion,
+        )
+    best = min(values.values())
+    tied = [n for n in _REFERENCE_ORDER if n in values and math.isclose(values[n], best)]
+    is_proven = any(proven[n] for n in tied) or math.isclose(best, lower, rel_tol=1e-9)
+    chosen = next((n for n in tied if proven[n]), tied[0])
+    return Reference(
+        instance.name,
+        instance.fingerprint,
+        best,
+        chosen,
+        is_proven,
+        lower,
+        candidates,
+        elapsed,
+        motion,
+    )
