@@ -1,9 +1,11 @@
 """Reference planners at scale: wall time against the time limit, and the gap to the MST bound.
 
-For 20x20, 50x50 and 100x100 fields (a rectangle from an inner start, and a seeded irregular
-field: ``agri_gym.generators.random_irregular_field``, obstacles, tracks, cut corners), every
-reference planner is run with the same ``time_limit_s`` and its tour re-scored by
-``agri_gym.score_tour``. Printed per run:
+For 20x20, 50x50 and 100x100 fields, every reference planner is run with the same
+``time_limit_s`` and its tour re-scored by ``agri_gym.score_tour``. The fields: ``--suite
+scale`` (default) is ``agri_gym.generators.scale_suite`` (``rect-nxn`` from the corner and the
+realistic ``irregular-nxn``: 10% no-fly clumps and pylons, a free track, an inner start, a
+non-convex outline); ``--suite random`` is a rectangle from an inner start (rows/3, cols/4)
+and ``random_irregular_field(default_rng([seed, rows, cols]), rows, cols)``. Printed per run:
 
 * ``wall``: the measured wall time of ``plan()`` (perf_counter around the call);
 * ``ratio``: wall / limit (the contract: <= 1.10 at every size);
@@ -19,7 +21,8 @@ noisy: the ratio is the figure to watch.
 
 Usage::
 
-    python scripts/bench_refs.py                           # all sizes, 10 s limit
+    python scripts/bench_refs.py                           # the scale suite, 10 s limit
+    python scripts/bench_refs.py --suite random            # inner-start rectangles, random
     python scripts/bench_refs.py --sizes 20x20,50x50 --limit 5 --planners lkh,fast-tsp
     python scripts/bench_refs.py --json rows.jsonl          # one JSON row per run as well
 """
@@ -38,13 +41,19 @@ import numpy as np
 
 import planners
 from agri_gym import Field, lower_bound_s, score_tour, travel_time_matrix
-from agri_gym.generators import parse_size, random_irregular_field
+from agri_gym.generators import parse_size, random_irregular_field, scale_suite
 
 REFERENCES = ("exact", "lkh", "fast-tsp", "ortools", "greedy", "serpentine")
 
 
-def make_fields(size: str, kinds: list[str], seed: int) -> list[Field]:
+def make_fields(size: str, kinds: list[str], seed: int, suite: str) -> list[Field]:
     rows, cols = parse_size(size)
+    if suite == "scale":
+        if rows != cols:
+            raise SystemExit(f"the scale suite has square fields only, not {size}")
+        fields = scale_suite((rows,))
+        keep = {"rectangle": "rect", "irregular": "irregular"}
+        return [f for f in fields if any(f.name.startswith(keep[k]) for k in kinds)]
     out = []
     for kind in kinds:
         if kind == "rectangle":
@@ -66,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--planners", default=",".join(REFERENCES))
     ap.add_argument("--limit", type=float, default=10.0, help="time_limit_s of every call")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--suite", choices=("scale", "random"), default="scale")
     ap.add_argument("--json", default="", help="also append one JSON row per run to this file")
     args = ap.parse_args(argv)
     names = [n for n in args.planners.split(",") if n]
@@ -81,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     header = f"{'field':24s} {'targets':>7s} {'planner':10s} {'wall s':>7s} {'ratio':>6s}"
     print(header + f" {'gap %':>8s}  method")
     for size in args.sizes.split(","):
-        for field in make_fields(size, args.kinds.split(","), args.seed):
+        for field in make_fields(size, args.kinds.split(","), args.seed, args.suite):
             label = field.name or f"rectangle-{size}"
             t0 = time.perf_counter()
             travel_time_matrix(field)

@@ -180,9 +180,10 @@ def scale_field(size: str) -> Field:
         if size == "20x20":
             field = random_irregular_field(np.random.default_rng(20), 20, 20, name="irr-20x20")
         else:
-            # A rectangle from an inner start until field construction with obstacles is fast
-            # at this size.
-            field = Field.rectangle(50, 50, start=(17, 9))
+            from agri_gym.generators import realistic_field
+
+            rng = np.random.default_rng(50)
+            field = realistic_field(rng, 50, 50, outline=("cut", "notch"), name="irr-50x50")
         travel_time_matrix(field)
         _SCALE_FIELDS[size] = field
     return _SCALE_FIELDS[size]
@@ -219,7 +220,7 @@ def test_time_limit_is_honoured_at_20x20(name: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ALL)
 def test_time_limit_is_honoured_at_50x50(name: str) -> None:
-    """2,500 targets, each planner's default settings, a 5 s budget."""
+    """~2,000 targets with obstacles, each planner's default settings, a 5 s budget."""
     check_limit_at_scale(name, "50x50", 5.0)
 
 
