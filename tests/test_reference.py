@@ -214,3 +214,33 @@ def test_ortools_reports_what_it_did() -> None:
     assert score_tour(field, result.tour).flight_time_s == pytest.approx(
         score_tour(field, exact.tour).flight_time_s, abs=1e-6
     )
+
+
+# ------------------------------------------------------------------------ stop-and-turn
+def test_exact_under_stop_and_turn_is_the_motion_dp() -> None:
+    from agri_gym.field import DroneSpec
+    from planners.exact_motion import ExactMotionPlanner
+
+    field = Field.rectangle(3, 3, start=(1, 1)).with_drone(DroneSpec(motion="stop-and-turn"))
+    result = planners.make("exact").plan(field, seed=0)
+    direct = ExactMotionPlanner().plan(field, seed=0)
+    assert result.planner == "exact" and result.info["optimal"] is True
+    assert result.info["method"] == direct.info["method"] == "subset-last-anchor-dp"
+    assert score_tour(field, result.tour).flight_time_s == pytest.approx(
+        score_tour(field, direct.tour).flight_time_s
+    )
+
+
+def test_serpentine_best_flies_no_slower_than_rows_or_columns() -> None:
+    from agri_gym.field import DroneSpec
+
+    field = Field.rectangle(4, 7, start=(1, 3)).with_drone(DroneSpec(motion="stop-and-turn"))
+    best = planners.make("serpentine", orientation="best").plan(field)
+    assert best.info["feasible"] is True and "orientation" in best.info["candidate"]
+    times = [
+        score_tour(field, planners.make("serpentine", orientation=o).plan(field).tour)
+        for o in ("rows", "columns")
+    ]
+    flown = score_tour(field, best.tour)
+    assert flown.valid
+    assert flown.flight_time_s <= min(t.flight_time_s for t in times) + 1e-9

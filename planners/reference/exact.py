@@ -16,6 +16,9 @@
   far is returned (greedy when nothing else ran) with ``optimal=False`` and
   ``info["stopped"]`` saying why.
 
+Under ``motion="stop-and-turn"`` the call goes to :class:`planners.exact_motion.ExactMotionPlanner`
+(proven optimal up to 12 targets, the best serpentine above, ``optimal=False``).
+
 ``info["optimal"]`` is True only when optimality is proven: Held-Karp, CP-SAT's OPTIMAL on the
 full arc set (optimal for the rounded costs, so within ``info["rounding_bound_s"]`` of the
 true optimum), or a tour that meets the MST bound.
@@ -156,6 +159,18 @@ class ExactPlanner:
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:
         """The optimal tour when it can be proven within the limit, else the best one found."""
+        if isinstance(field, Field) and field.drone.motion != "paper":
+            # A leg's cost then depends on its run: the DP over subset x last x run anchor
+            # (serpentine-best above its size), never a distance tour passed off as optimal.
+            from planners.exact_motion import ExactMotionPlanner
+
+            motion_limit = self.time_limit_s if time_limit_s is None else time_limit_s
+            inner = ExactMotionPlanner(time_limit_s=self.time_limit_s)
+            result = inner.plan(field, seed=seed, time_limit_s=motion_limit)
+            motion_info = {**result.info, "params": params_of(self)}
+            return PlanResult(
+                result.tour, result.wall_time_s, result.solver_time_s, self.name, motion_info
+            )
         field, seed, limit, watch, times, start = search_setup(
             field, seed, time_limit_s, self.time_limit_s
         )
@@ -190,19 +205,31 @@ class ExactPlanner:
         )
         left = deadline - time.perf_counter()
         # fast-tsp keeps searching long after small fields converge (100,000 perturbations:
-        # ~1 s at 25 targets), so its share is capped by the field's size when CP-SAT follows.
-        hint_budget = min(self.hint_share * left, 0.1 + 1e-3 * n) if cp_sat_fits else left - 0.02
+        # ~1 s at 25 targets), so its first run is capped by the field's size: enough to meet
+        # the MST bound where a tour can (every full rectangle from a corner).
+        first_s = min(self.hint_share * left, 0.1 + 1e-3 * n)
         with watch.solver():
-            hint, hint_info = _hint(times, start, hint_budget)
+            hint, hint_info = _hint(times, start, first_s)
         info["hint"] = hint_info
         hint_cost = path_cost(times, hint)
         if meets_bound(hint_cost, bound):
             return done(hint, optimal=True, method=f"{hint_info['method']} + mst-bound")
         left = deadline - time.perf_counter()
-        if n > self.cp_sat_max_targets:
-            return done(
-                hint, optimal=False, method=hint_info["method"], stopped="n > cp_sat_max_targets"
+        if not cp_sat_fits:
+            # No CP-SAT: the rest goes to a second, longer fast-tsp run (it takes no start
+            # tour, so it searches from scratch); the better tour is kept.
+            if left - 0.02 > first_s:
+                with watch.solver():
+                    again, again_info = _hint(times, start, left - 0.02)
+                if path_cost(times, again) < hint_cost:
+                    hint, hint_cost = again, path_cost(times, again)
+                    info["hint"] = hint_info = again_info
+                if meets_bound(hint_cost, bound):
+                    return done(hint, optimal=True, method=f"{hint_info['method']} + mst-bound")
+            why = (
+                "n > cp_sat_max_targets" if n > self.cp_sat_max_targets else "limit < cp-sat model"
             )
+            return done(hint, optimal=False, method=hint_info["method"], stopped=why)
         if build_s + 0.1 > left:
             return done(
                 hint, optimal=False, method=hint_info["method"], stopped="limit < cp-sat model"

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, field
+from typing import Any
 
 from agri_gym.field import Field
 from agri_gym.tour import leg_time_s, travel_time_matrix
 from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
 from planners.reference._common import check_field, greedy_order, params_of, to_cells
 
-ORIENTATIONS = ("rows", "columns", "auto")
+ORIENTATIONS = ("rows", "columns", "auto", "best")
 
 
 def _serpentine_cells(field: Field, columns: bool) -> list[int]:
@@ -70,7 +71,13 @@ def _serpentine_cells(field: Field, columns: bool) -> list[int]:
 
 @dataclass(frozen=True)
 class SerpentinePlanner:
-    """The operator's boustrophedon sweep (``orientation``: rows, columns or the better one)."""
+    """The operator's boustrophedon sweep.
+
+    ``orientation``: ``"rows"``, ``"columns"``, ``"auto"`` (the shorter of the two on the
+    travel-time matrix) or ``"best"`` (:func:`planners.serpentine_best.serpentine_best`: rows
+    or columns and the way in from the start, whichever flies fastest under the field's motion
+    model; ``info["candidate"]`` says which).
+    """
 
     orientation: str = "rows"
     name: str = field(default="serpentine", init=False)
@@ -89,8 +96,14 @@ class SerpentinePlanner:
         check_seed(seed)
         check_time_limit(time_limit_s, None)
         watch = Stopwatch()
+        info: dict[str, Any] = {"feasible": True, "params": params_of(self)}
         with watch.solver():
-            if self.orientation == "auto":
+            if self.orientation == "best":
+                from planners.serpentine_best import serpentine_best
+
+                best, info["candidate"] = serpentine_best(field)
+                tour = list(best)
+            elif self.orientation == "auto":
                 options = [_serpentine_cells(field, columns=c) for c in (False, True)]
                 tour = min(
                     options,
@@ -98,7 +111,6 @@ class SerpentinePlanner:
                 )
             else:
                 tour = _serpentine_cells(field, columns=self.orientation == "columns")
-        info = {"feasible": True, "params": params_of(self)}
         return PlanResult(tuple(tour), watch.wall_s, watch.solver_s, self.name, info)
 
 

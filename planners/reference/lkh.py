@@ -11,10 +11,12 @@ ascent that ranks candidate edges (5 s of a 2,500-target run; minutes at 10,000)
   (``MAX_TRIALS``); each later run (a new seed) doubles them when twice the last run still
   fits in the time left, repeats them when one more such run fits, and stops otherwise.
   Runs stop early at a tour that meets the MST bound (then optimal).
-* The candidate sets are sized to the field: LKH's defaults up to 1,000 targets; above, a
-  100-period ascent (``INITIAL_PERIOD = 100``, 5.2 s -> 1.4 s at 2,500 targets with the same
-  tours) when three times its estimated cost (2e-7 s x n^2) fits the budget, else no ascent
-  (``SUBGRADIENT = NO``: nearest-neighbour candidates).
+* The candidate sets are sized to the field: LKH's defaults up to 1,000 targets; above, the
+  first run has no ascent (``SUBGRADIENT = NO``: nearest-neighbour candidates, 1.2 s for 10
+  trials at 2,500 targets on a loaded machine), so that a tour comes back; later runs use a
+  100-period ascent (``INITIAL_PERIOD = 100``: 5.2 s -> 1.4 s against the default at 2,500
+  targets, same tours) when the last run plus three times the ascent's estimated cost
+  (2e-7 s x n^2) fits in the time left.
 * When the matrix alone (``(n + 1)^2`` numbers to print and parse, estimated at 2e-7 s each)
   cannot fit the budget, LKH is not started. When no tour came back in time, the result is
   the nearest-neighbour tour with ``info["method"] = "greedy"`` and ``fallback_reason``:
@@ -70,13 +72,15 @@ ASCENT_S_PER_NODE2 = 2e-7
 FIRST_TRIALS = 10
 
 
-def lkh_settings(n: int, budget_s: float) -> str:
-    """LKH's candidate-set settings for ``n`` nodes and a budget (see the module docstring)."""
-    if n <= 1_000:
-        return ""
-    if 3 * ASCENT_S_PER_NODE2 * n * n <= budget_s:
-        return "INITIAL_PERIOD = 100\n"
-    return "SUBGRADIENT = NO\n"
+#: Above this many nodes the first run skips the subgradient ascent.
+FULL_ASCENT_MAX = 1_000
+NO_ASCENT = "SUBGRADIENT = NO\n"
+SHORT_ASCENT = "INITIAL_PERIOD = 100\n"
+
+
+def first_settings(n: int) -> str:
+    """LKH's candidate-set settings of the first run on ``n`` nodes (module docstring)."""
+    return "" if n <= FULL_ASCENT_MAX else NO_ASCENT
 
 
 def problem_text(cost: np.ndarray) -> str:
@@ -124,7 +128,8 @@ def _lkh_work(
         text = problem_text(cost)
         del cost
         text_s = time.perf_counter() - t0
-        extra = lkh_settings(n + 1, deadline - time.perf_counter())
+        extra = first_settings(n + 1)
+        ascent_s = 3 * ASCENT_S_PER_NODE2 * (n + 1) ** 2
         base_seed = 1 if seed is None else seed % (2**31 - 1 - runs) + 1
         best: list[int] | None = None
         best_cost = float("inf")
@@ -137,7 +142,9 @@ def _lkh_work(
             if run_s:
                 # elkai's LKH does not stop at TIME_LIMIT, so the trials are sized instead:
                 # doubling them at most doubles a run; a run like the last one must fit.
-                if 2 * run_s[-1] <= left and trials < n + 1:
+                if extra == NO_ASCENT and run_s[-1] + ascent_s <= left:
+                    extra = SHORT_ASCENT  # better candidates, same trials
+                elif 2 * run_s[-1] <= left and trials < n + 1:
                     trials = min(2 * trials, n + 1)
                 elif run_s[-1] > left:
                     break
