@@ -770,11 +770,12 @@ class QuboPlanner:
             solver = AmplifySolver(lambda lim, sd: self._client(backend, lim, sd))
         settings = self._decompose_settings()
         # The budget is the whole call's; what was spent before the decomposition started is
-        # taken off it.
+        # taken off it, and 5% stays back for a round that a loaded machine stretches (1.23 s
+        # for a 1 s budget at 20x20 was measured under load without it).
         tour, info = decompose(
             field,
             solver,
-            time_limit_s=max(1e-3, budget - watch.wall_s),
+            time_limit_s=max(1e-3, 0.95 * budget - watch.wall_s),
             seed=0 if seed is None else seed,
             settings=settings,
         )
