@@ -170,7 +170,8 @@ def test_time_limit_is_honoured(name: str) -> None:
         assert score_tour(field, result.tour).valid
 
 
-#: Planners with a size limit: above it they refuse with a ValueError naming the limit.
+#: Planners that may have a size limit: above it they refuse at once with a ValueError naming
+#: the limit (where they plan instead, e.g. by decomposition, the time limit holds).
 REFUSES_ABOVE = {"qubo": "at most 144", "sa": "at most 144", "rl": "canvas"}
 
 _SCALE_FIELDS: dict[str, Field] = {}
@@ -182,9 +183,10 @@ def scale_field(size: str) -> Field:
         if size == "20x20":
             field = random_irregular_field(np.random.default_rng(20), 20, 20, name="irr-20x20")
         else:
-            # A rectangle from an inner start until field construction with obstacles is fast
-            # at this size.
-            field = Field.rectangle(50, 50, start=(17, 9))
+            from agri_gym.generators import realistic_field
+
+            rng = np.random.default_rng(50)
+            field = realistic_field(rng, 50, 50, outline=("cut", "notch"), name="irr-50x50")
         travel_time_matrix(field)
         _SCALE_FIELDS[size] = field
     return _SCALE_FIELDS[size]
@@ -205,7 +207,6 @@ def check_limit_at_scale(name: str, size: str, limit: float) -> None:
         assert elapsed <= 0.1 * limit, f"{name} took {elapsed:.3f} s to refuse"
         return
     elapsed = time.perf_counter() - t0
-    assert name not in REFUSES_ABOVE, f"{name} did not refuse {field.n_targets} targets"
     assert elapsed <= 1.1 * limit, f"{name} took {elapsed:.3f} s for a {limit} s limit"
     assert result.wall_time_s <= elapsed
     assert result.info["feasible"] is True
@@ -221,7 +222,7 @@ def test_time_limit_is_honoured_at_20x20(name: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ALL)
 def test_time_limit_is_honoured_at_50x50(name: str) -> None:
-    """2,500 targets, each planner's default settings, a 5 s budget."""
+    """~2,000 targets with obstacles, each planner's default settings, a 5 s budget."""
     check_limit_at_scale(name, "50x50", 5.0)
 
 
