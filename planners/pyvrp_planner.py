@@ -22,6 +22,7 @@ replaced by :func:`planners.split` of PyVRP's visiting order (reported in ``info
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,6 +30,7 @@ import numpy as np
 
 from agri_gym import Field, travel_time_matrix
 from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
+from planners.reference._child import run_in_child
 
 __all__ = ["PyVRPPlanner"]
 
@@ -113,23 +115,74 @@ class PyVRPPlanner:
             [cost],  # type: ignore[list-item]
             [cost],  # type: ignore[list-item]
         )
-        budget = max(0.01, limit - watch.wall_s - self.reserve_s)
+        deadline = watch.started + limit - self.reserve_s
+        run_seed = seed or 0
+
+        def work(send: Any) -> None:
+            # PyVRP checks MaxRuntime between iterations only, and builds its first population
+            # before the first check (seconds at 2,000 clients): solve in short chunks, each
+            # warm-started from the last best, and stream every feasible best to the parent,
+            # which stops the child at the deadline
+            best_so_far = None
+            while True:
+                left = deadline - time.perf_counter()
+                if left <= 0.01:
+                    return
+                chunk = max(0.05, min(left, max(0.5, 0.25 * (limit - self.reserve_s))))
+                result = pyvrp.solve(
+                    data,
+                    stop=MaxRuntime(chunk),
+                    seed=run_seed,
+                    display=False,
+                    initial_solution=best_so_far,
+                )
+                best_so_far = result.best
+                if best_so_far.is_feasible():
+                    send(
+                        (
+                            [
+                                (
+                                    int(r.vehicle_type()),
+                                    [int(1 + a.idx) for a in r if a.is_client()],
+                                )
+                                for r in best_so_far.routes()
+                            ],
+                            int(best_so_far.distance_cost() + best_so_far.fixed_vehicle_cost()),
+                            int(result.num_iterations),
+                        )
+                    )
+
         with watch.solver():
-            result = pyvrp.solve(data, stop=MaxRuntime(budget), seed=seed or 0, display=False)
-        best = result.best
+            outcome = run_in_child(work, deadline)
         info: dict[str, Any] = {
-            "feasible": bool(best.is_feasible()),
+            "feasible": outcome.latest is not None,
             "limits": "native: sorties as vehicles (capacity = tank, shift = battery)"
             if limited
             else "none (open path, end depot at zero distance)",
-            "pyvrp_cost_ms": int(best.distance_cost() + best.fixed_vehicle_cost()),
-            "iterations": int(result.num_iterations),
+            "in_child": outcome.in_child,
+            "solutions_received": outcome.sent,
             "params": {"time_limit_s": limit, "reserve_s": self.reserve_s, "cost_unit": "ms"},
         }
-        routes = [
-            (int(r.vehicle_type()), [int(order_pos[1 + a.idx]) for a in r if a.is_client()])
-            for r in best.routes()
-        ]
+        if outcome.error:
+            info["error"] = outcome.error
+        if outcome.latest is None:
+            # nothing feasible before the deadline: greedy order, split (labelled as such)
+            from planners.reference._common import greedy_order_sparse
+            from planners.split import split
+
+            order = greedy_order_sparse(field, pos_start)
+            cells = [int(field.targets[p]) for p in order]
+            info["fallback"] = "greedy order + planners.split (PyVRP found nothing in time)"
+            try:
+                tour = split(field, cells) if limited else tuple(cells)
+                info["feasible"] = True
+            except ValueError:
+                tour = ()
+            return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
+        raw_routes, cost_ms, iterations = outcome.latest
+        info["pyvrp_cost_ms"] = cost_ms
+        info["iterations_last_chunk"] = iterations
+        routes = [(vt, [int(order_pos[k]) for k in visits]) for vt, visits in raw_routes]
         tour = self._tour(field, routes, limited)
         if limited:
             tour, info = self._checked(field, tour, routes, info)
