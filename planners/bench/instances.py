@@ -51,7 +51,9 @@ class Instance:
 
 def fresh_field(fld: Field) -> Field:
     """The same field as a new object, without any of the caches ``fld`` has filled."""
-    return fld.with_drone(fld.drone)
+    # replace() re-runs the constructor on the declared fields only; with_drone() would share
+    # the caches (it is meant to)
+    return dataclasses.replace(fld)
 
 
 def fingerprint(fld: Field) -> str:

@@ -72,18 +72,30 @@ def _proved_optimal(info: Mapping[str, Any]) -> bool:
 
 
 # Reference solvers in order of preference when they tie.
-_REFERENCE_ORDER = ("exact", "rectangle", "fast-tsp", "lkh")
+_REFERENCE_ORDER = ("exact", "rectangle", "fast-tsp", "lkh", "serpentine-best")
 #: Up to this many targets the reference runs ``exact`` and ``lkh``; above, the best of
 #: ``fast-tsp`` and ``lkh`` (both within ``big_time_limit_s``): exact search is hopeless there.
 EXACT_MAX_TARGETS = 150
+
+
+#: Reference candidates built with parameters: candidate name -> (registry name, params).
+_CANDIDATES: dict[str, tuple[str, dict[str, Any]]] = {
+    "serpentine-best": ("serpentine", {"orientation": "best"}),
+}
 
 
 def _solvers(
     fld: Field, exact_time_limit_s: float, big_time_limit_s: float, exact_max_targets: int
 ) -> tuple[tuple[str, float | None], ...]:
     if fld.n_targets <= exact_max_targets:
-        return (("exact", exact_time_limit_s), ("lkh", None))
-    return (("fast-tsp", big_time_limit_s), ("lkh", big_time_limit_s))
+        out: tuple[tuple[str, float | None], ...] = (("exact", exact_time_limit_s), ("lkh", None))
+    else:
+        out = (("fast-tsp", big_time_limit_s), ("lkh", big_time_limit_s))
+    if fld.drone.motion != "paper":
+        # under turn costs the industry's boustrophedon (rows or columns, whichever flies
+        # faster) often beats a distance-optimal tour re-scored under the model
+        out += (("serpentine-best", big_time_limit_s),)
+    return out
 
 
 def compute_reference(
@@ -104,8 +116,9 @@ def compute_reference(
     recorded in ``candidates``).
 
     The rectangle optimum ``(n - 1) w / v`` holds only under the paper's motion; under any
-    other, ``exact``'s proof counts only when its ``info["motion"]`` says it optimised the
-    field's model (until then it is a best-known tour like the others).
+    other, ``serpentine`` with ``orientation="best"`` is a candidate too, and ``exact``'s proof
+    counts only when its ``info["motion"]`` says it optimised the field's model (until then it
+    is a best-known tour like the others).
     """
     from agri_gym.tour import lower_bound_s, score_tour
 
@@ -129,7 +142,8 @@ def compute_reference(
         try:
             import planners
 
-            result = planners.make(name).plan(fld, seed=seed, time_limit_s=limit)
+            registry, params = _CANDIDATES.get(name, (name, {}))
+            result = planners.make(registry, **params).plan(fld, seed=seed, time_limit_s=limit)
         except Exception as exc:  # a missing or failing reference is skipped, not fatal
             candidates[name] = {"error": f"{type(exc).__name__}: {exc}"}
             continue
