@@ -381,3 +381,24 @@ def test_a_task_carries_the_bare_field_not_the_parents_caches() -> None:
     assert len(pickle.dumps(inst)) == bare
     back = pickle.loads(pickle.dumps(bench.Task(PlannerSpec.of("greedy", "greedy"), inst, 0)))
     assert back.instance.fingerprint == inst.fingerprint and back.key.endswith("|0")
+
+
+def test_stop_and_turn_reference_includes_the_serpentines() -> None:
+    from agri_gym import score_tour
+
+    inst = bench.with_motion(
+        [Instance("6x6", "paper", Field.rectangle(6, 6, name="6x6"))], ["stop-and-turn"]
+    )[0]
+    ref = bench.compute_reference(inst, exact_max_targets=0, big_time_limit_s=2.0)
+    assert "rectangle" not in ref.candidates
+    assert {"serpentine-rows", "serpentine-columns", "serpentine-best"} <= set(ref.candidates)
+    # the check value: the 6x6 serpentine from (0, 0) is 42 + 10 sqrt(2) s
+    rows = planners_make_rows(inst.field)
+    assert score_tour(inst.field, rows).flight_time_s == pytest.approx(42 + 10 * math.sqrt(2))
+    assert ref.reference_s <= 42 + 10 * math.sqrt(2) + 1e-9
+
+
+def planners_make_rows(fld: Field) -> list[int]:
+    import planners
+
+    return list(planners.make("serpentine", orientation="rows").plan(fld).tour)

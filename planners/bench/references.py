@@ -71,8 +71,9 @@ def _proved_optimal(info: Mapping[str, Any]) -> bool:
     return status in ("optimal", "proven")
 
 
+_SERPENTINES = ("serpentine-best", "serpentine-rows", "serpentine-columns")
 # Reference solvers in order of preference when they tie.
-_REFERENCE_ORDER = ("exact", "rectangle", "fast-tsp", "lkh", "serpentine-best")
+_REFERENCE_ORDER = ("exact", "rectangle", "fast-tsp", "lkh", *_SERPENTINES)
 #: Up to this many targets the reference runs ``exact`` and ``lkh``; above, the best of
 #: ``fast-tsp`` and ``lkh`` (both within ``big_time_limit_s``): exact search is hopeless there.
 EXACT_MAX_TARGETS = 150
@@ -81,6 +82,8 @@ EXACT_MAX_TARGETS = 150
 #: Reference candidates built with parameters: candidate name -> (registry name, params).
 _CANDIDATES: dict[str, tuple[str, dict[str, Any]]] = {
     "serpentine-best": ("serpentine", {"orientation": "best"}),
+    "serpentine-rows": ("serpentine", {"orientation": "rows"}),
+    "serpentine-columns": ("serpentine", {"orientation": "columns"}),
 }
 
 
@@ -94,7 +97,7 @@ def _solvers(
     if fld.drone.motion != "paper":
         # under turn costs the industry's boustrophedon (rows or columns, whichever flies
         # faster) often beats a distance-optimal tour re-scored under the model
-        out += (("serpentine-best", big_time_limit_s),)
+        out += tuple((name, big_time_limit_s) for name in _CANDIDATES)
     return out
 
 
@@ -116,9 +119,9 @@ def compute_reference(
     recorded in ``candidates``).
 
     The rectangle optimum ``(n - 1) w / v`` holds only under the paper's motion; under any
-    other, ``serpentine`` with ``orientation="best"`` is a candidate too, and ``exact``'s proof
-    counts only when its ``info["motion"]`` says it optimised the field's model (until then it
-    is a best-known tour like the others).
+    other, ``serpentine`` (``orientation`` best, rows and columns) is a candidate too, and
+    ``exact``'s proof counts only when its ``info["motion"]`` says it optimised the field's
+    model (until then it is a best-known tour like the others).
     """
     from agri_gym.tour import lower_bound_s, score_tour
 
@@ -135,7 +138,7 @@ def compute_reference(
         proven["rectangle"] = True
         candidates["rectangle"] = {"flight_time_s": values["rectangle"]}
     for name, limit in _solvers(fld, exact_time_limit_s, big_time_limit_s, exact_max_targets):
-        if proven and fld.n_targets > exact_max_targets:
+        if proven.get("rectangle") and fld.n_targets > exact_max_targets:
             # a big rectangle's optimum is already proven: its solvers would only burn time
             candidates[name] = {"skipped": "the rectangle optimum is proven"}
             continue
