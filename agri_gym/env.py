@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, SupportsFloat, overload
 
@@ -139,27 +140,36 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
       uncovered targets, no-fly, inside the field, and a one-hot of the UAV's block
       (:data:`SUMMARY_CHANNELS`).
     * ``"heading"``: ``Box(-1, 1, (2,), float32)``, the unit direction ``(dx, dy)`` (x along
-      the columns, y along the rows) in which the UAV arrived at its cell on the last move:
-      the last segment of the flown polyline, so an obstacle detour's last bend counts. Zero
-      before the first move. This is what a stop-and-turn motion model needs to price a turn.
+      the columns, y along the rows) of the last move, from the previous cell's centre to the
+      current one (for a leg that bends around an obstacle, its chord; the flown polyline is
+      ``field.leg_waypoints_m``). Zero before the first move. With the previous heading a
+      stop-and-turn model can tell a straight continuation from a turn.
     * ``"position"``: ``Box(0, 1, (2,), float32)``, the UAV's (row, col) over (rows, cols).
     * ``"coverage"``: ``Box(0, 1, (1,), float32)``, the share of targets covered.
 
     Later state (tank, battery: sorties) joins as further ``Dict`` keys.
 
     ## Cost at scale
-    Per observation on a 100x100 field (10,000 cells), measured by ``scripts/bench_env.py``
-    (docs/env.md has the table): the canvas is 240,000 bytes and its ``leg_time`` channel needs
-    the flight time to every uncovered target at every step (one row of legs, from
-    ``field.leg_distances_m`` above :data:`DENSE_LIMIT` targets); the window is 6,588 bytes
-    (5,400 window + 1,024 summary + 20 vectors + keys) and needs the legs to at most ``K * K``
-    cells.
+    On a 100x100 field (``scripts/bench_env.py``; docs/env.md has the measured table): the
+    canvas observation is 240,000 bytes and its ``leg_time`` channel needs the flight time to
+    every uncovered target after every move (a row of up to 10,000 legs from the geometry above
+    :data:`DENSE_LIMIT` targets, or from a dense matrix with ``dense_limit`` raised: 0.8 GB at
+    10,000 targets): for evaluation, not training. The window observation is 6,444 bytes
+    (window 5,400, summary 1,024, vectors 20) and reads its ``leg_time`` channel from a table
+    built once per field (:func:`agri_gym.observe.window_legs_s`: ~800,000 legs, 15 MB at
+    100x100 with ``K = 15``, a few seconds, shared by every env on the same field). A step's
+    reward reads that table when the target is within the window; any other leg is one
+    geometry call (``field.leg_distances_m``), the dominant per-step cost of a random policy on
+    a field with obstacles. Per step, the rest is O(1) array updates and a copy of the mask.
 
     ## Rewards
     Minus the flight time of each leg in seconds, so the undiscounted return of a complete
-    episode is ``-score_tour(field, tour).flight_time_s``. An invalid action gives
-    ``-invalid_action_penalty_s`` (by default the longest leg, or its upper bound above
-    :data:`DENSE_LIMIT` targets, so it is never cheaper than a valid move).
+    episode is ``-score_tour(field, tour).flight_time_s`` under the paper's model
+    (``motion="paper"``, no tank or battery). Stop-and-turn flight and sorties are not in the
+    env yet: on such a field it warns and still rewards distance / speed legs of one open path
+    (the RL planner only rolls the policy out; the benchmark re-scores every tour). An invalid
+    action gives ``-invalid_action_penalty_s`` (by default the longest leg, or its upper bound
+    above :data:`DENSE_LIMIT` targets, so it is never cheaper than a valid move).
 
     ## Starting State
     The UAV at the start cell, which counts as covered. With ``field_generator`` set, every
@@ -175,7 +185,9 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
     action (and canvas observation) size across fields; ``field_generator`` (``rng -> Field``)
     to draw a new field at every reset; ``observation`` (``"canvas"`` or ``"window"``),
     ``window`` (odd K), ``summary`` ((S, S)); ``max_episode_steps``;
-    ``invalid_action_penalty_s``; ``render_mode`` in ``"rgb_array"``, ``"human"``, ``"ansi"``.
+    ``invalid_action_penalty_s``; ``dense_limit`` (keep the dense travel-time matrix up to this
+    many targets, default :data:`DENSE_LIMIT`); ``render_mode`` in ``"rgb_array"``,
+    ``"human"``, ``"ansi"``.
 
     ## Info
     ``action_mask``, ``flight_time_s`` (so far), ``coverage``, ``tour`` (so far, a
@@ -203,6 +215,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         observation: str = "canvas",
         window: int = 15,
         summary: tuple[int, int] = (8, 8),
+        dense_limit: int | None = None,
         max_episode_steps: int | None = None,
         invalid_action_penalty_s: float | None = None,
         render_mode: str | None = None,
@@ -225,6 +238,11 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         if isinstance(window, bool) or not isinstance(window, int) or window < 1 or window % 2 == 0:
             raise ValueError(f"window must be a positive odd int, got {window!r}")
         summary_h, summary_w = _pair(summary, "summary")
+        if dense_limit is not None and (
+            isinstance(dense_limit, bool) or not isinstance(dense_limit, int) or dense_limit < 0
+        ):
+            raise ValueError(f"dense_limit must be an int >= 0 or None, got {dense_limit!r}")
+        self._dense_limit = dense_limit
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
@@ -270,12 +288,20 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             raise ValueError(
                 f"field {field.rows}x{field.cols} does not fit the {canvas_h}x{canvas_w} canvas"
             )
+        drone = field.drone
+        if drone.motion != "paper" or drone.tank_l is not None or drone.battery_s is not None:
+            gym.logger.warn(
+                "AgriSprayEnv rewards the paper model's legs of one open path (distance / "
+                f"speed); this field flies motion={drone.motion!r}, tank_l={drone.tank_l!r}, "
+                f"battery_s={drone.battery_s!r}, so the return is not minus score_tour's time"
+            )
         self.field = field
         self._speed = field.drone.speed_mps
         targets = np.asarray(field.targets, dtype=np.int64)
         self._targets = targets
         start_pos = int(field.target_position[field.start])
-        if field.n_targets <= DENSE_LIMIT:
+        limit = DENSE_LIMIT if self._dense_limit is None else self._dense_limit
+        if field.n_targets <= limit:
             self._times: np.ndarray | None = travel_time_matrix(field)
             self._max_leg = float(self._times.max()) if field.n_targets > 1 else 1.0
         else:
@@ -299,18 +325,36 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._t_row, self._t_col = (v.tolist() for v in np.divmod(targets, field.cols))
         self._observer.set_field(self)
 
-    def _leg_times(self, pos: int | np.ndarray, positions: np.ndarray) -> np.ndarray:
-        """Flight times (s) of the legs from target position(s) ``pos`` to ``positions``."""
+    def _leg_times(self, pos: int, positions: np.ndarray) -> np.ndarray:
+        """Flight times (s) of the legs from target position ``pos`` to each of ``positions``."""
         if self._times is not None:
             return self._times[pos, positions]
         b = self._targets[positions]
-        a = (
-            self._targets[pos]
-            if isinstance(pos, np.ndarray)
-            else np.full(b.size, self._targets[pos])
-        )
-        # the scorer's leg time (score_tour: leg_distances_m / speed), leg for leg
-        return self.field.leg_distances_m(a, b) / self._speed
+        return self._geometry_legs(np.full(b.size, self._targets[pos]), b)
+
+    def _geometry_legs(self, a_cells: np.ndarray, b_cells: np.ndarray) -> np.ndarray:
+        """The scorer's leg times (``score_tour``: ``leg_distances_m / speed``), leg for leg."""
+        numba = sys.modules.get("numba")
+        if numba is None or a_cells.size > 256:
+            return self.field.leg_distances_m(a_cells, b_cells) / self._speed
+        # A parallel numba kernel wakes its whole thread pool even for one leg: milliseconds
+        # on a busy machine, against microseconds for one thread.
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            return self.field.leg_distances_m(a_cells, b_cells) / self._speed
+        finally:
+            numba.set_num_threads(threads)
+
+    def _leg(self, prev: int, pos: int) -> float:
+        """Flight time (s) of the leg between two target positions."""
+        if self._times is not None:
+            return float(self._times[prev, pos])
+        local = self._observer.local_leg(self, prev, pos)
+        if local is not None:
+            return local
+        cells = self._targets
+        return float(self._geometry_legs(cells[prev : prev + 1], cells[pos : pos + 1])[0])
 
     def _reset_state(self) -> None:
         fld = self.field
@@ -329,7 +373,6 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._mask[self._target_canvas] = True
         self._mask[self._target_canvas[start_pos]] = False
         self._observer.reset(self)
-        self._obs_legs = self._leg_times(start_pos, self._observer.needed(self))
 
     # ------------------------------------------------------------------------------ gym API
     def reset(
@@ -374,34 +417,16 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._current_pos = pos
         self._tour.append(int(self._targets[pos]))
         self._observer.moved(self, prev, pos)
-        need = self._observer.needed(self)
-        if self._times is not None:
-            leg = float(self._times[prev, pos])
-            self._obs_legs = self._times[pos, need]
-        else:
-            # the step's leg and the legs the next observation shows: one geometry call
-            cells = self._targets
-            b = np.empty(need.size + 1, dtype=np.int64)
-            b[0] = cells[pos]
-            b[1:] = cells[need]
-            a = np.full(need.size + 1, b[0], dtype=np.int64)
-            a[0] = cells[prev]
-            # the scorer's leg time (score_tour: leg_distances_m / speed), leg for leg
-            legs = self.field.leg_distances_m(a, b) / self._speed
-            leg = float(legs[0])
-            self._obs_legs = legs[1:]
+        leg = self._leg(prev, pos)
         self._flight_time += leg
-        self._set_heading(prev, pos, leg)
+        self._set_heading(prev, pos)
         return leg
 
-    def _set_heading(self, prev: int, pos: int, leg_s: float) -> None:
+    def _set_heading(self, prev: int, pos: int) -> None:
+        # The chord, not the last segment of an obstacle detour: that needs the leg's polyline
+        # (field.leg_waypoints_m), a search over obstacle corners far too slow for every step.
         dx = self._t_col[pos] - self._t_col[prev]
         dy = self._t_row[pos] - self._t_row[prev]
-        straight = math.hypot(dx, dy) * self.field.cell_width_m / self._speed
-        if leg_s > straight * (1 + 1e-9) + 1e-12:  # a detour: arrival along its last segment
-            pts = self.field.leg_waypoints_m(int(self._targets[prev]), int(self._targets[pos]))
-            (x0, y0), (x1, y1) = pts[-2], pts[-1]
-            dx, dy = x1 - x0, y1 - y0  # type: ignore[assignment]
         norm = math.hypot(dx, dy)
         self._heading[0] = dx / norm
         self._heading[1] = dy / norm
@@ -411,7 +436,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         return self._mask.copy()
 
     def _obs(self) -> Any:
-        return self._observer.observe(self, self._obs_legs)
+        return self._observer.observe(self)
 
     def _info(self) -> dict[str, Any]:
         return {

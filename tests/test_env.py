@@ -351,14 +351,16 @@ def test_window_observation_by_hand(ring_field):
     assert obs["window"][1].tolist() == [[0, 0, 0], [1, 1, 0], [0, 0, 0]]
 
 
-def test_heading_follows_the_last_segment_of_a_detour(ring_field):
+def test_heading_is_the_direction_of_the_last_move(ring_field):
     env = AgriSprayEnv(ring_field, observation="window")
     env.reset(seed=0)
     env.step(env.cell_to_action(3))  # (0,0) -> (1,0): straight down
     assert env.step(env.cell_to_action(3))[4]["heading"] == (0.0, 1.0)  # invalid: unchanged
     *_, info = env.step(env.cell_to_action(5))  # (1,0) -> (1,2): around the no-fly centre
-    hx, hy = info["heading"]
-    assert hx == pytest.approx(np.sqrt(0.5)) and abs(hy) == pytest.approx(np.sqrt(0.5))
+    assert info["heading"] == (1.0, 0.0)  # the leg's chord
+    obs, *_, info = env.step(env.cell_to_action(1))  # (1,2) -> (0,1)
+    assert info["heading"] == pytest.approx((-np.sqrt(0.5), -np.sqrt(0.5)))
+    assert obs["heading"] == pytest.approx(info["heading"])
 
 
 def test_summary_pools_the_uncovered_targets():
@@ -499,3 +501,77 @@ def test_plot_tour_of_a_big_field(tmp_path):
     tour = [r * 60 + (c if r % 2 == 0 else 59 - c) for r in range(60) for c in range(60)]
     out = render.plot_tour(big, tour, tmp_path / "big.png", dpi=40)
     assert out.stat().st_size > 1000
+
+
+def test_window_leg_table_is_the_scorers_legs():
+    from agri_gym.generators import realistic_field
+    from agri_gym.observe import window_legs_s
+
+    fld = realistic_field(np.random.default_rng(2), 12, 11, nofly_fraction=0.2)
+    table = window_legs_s(fld, 5)
+    assert table.shape == (fld.n_targets, 25) and window_legs_s(fld, 5) is table
+    targets = fld.targets
+    rows, cols = np.divmod(targets, fld.cols)
+    for pos in range(0, fld.n_targets, 3):
+        for off in range(25):
+            dr, dc = divmod(off, 5)
+            r, c = rows[pos] + dr - 2, cols[pos] + dc - 2
+            cell = r * fld.cols + c
+            inside = 0 <= r < fld.rows and 0 <= c < fld.cols
+            if not inside or fld.target_position[cell] < 0:
+                assert table[pos, off] == np.inf
+                continue
+            leg = fld.leg_distances_m(np.array([targets[pos]]), np.array([cell]))[0] / 5.0
+            assert table[pos, off] == pytest.approx(leg, abs=1e-12)
+
+
+def test_dense_limit_argument(ring_field):
+    assert AgriSprayEnv(ring_field)._times is not None
+    assert AgriSprayEnv(ring_field, dense_limit=0)._times is None
+    with pytest.raises(ValueError, match="dense_limit"):
+        AgriSprayEnv(ring_field, dense_limit=-1)
+
+
+def test_scale_field_in_window_mode():
+    from agri_gym.generators import scale_suite
+
+    fld = scale_suite((50,))[1]
+    env = gym.make("AgriSpray-v0", field=fld, observation="window")
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert info["action_mask"].sum() == fld.n_targets - 1
+    rng = np.random.default_rng(0)
+    total = 0.0
+    for _ in range(200):
+        obs, reward, *_, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+        total += reward
+    assert env.observation_space.contains(obs)
+    assert total == pytest.approx(-score_tour(fld, tuple(info["tour"])).flight_time_s)
+
+
+@pytest.mark.parametrize(
+    "drone",
+    [
+        agri_gym.DroneSpec(motion="stop-and-turn"),
+        agri_gym.DroneSpec(tank_l=10.0),
+        agri_gym.DroneSpec(battery_s=400.0),
+    ],
+    ids=["stop-and-turn", "tank", "battery"],
+)
+def test_models_the_env_does_not_fly_yet_are_flagged(drone):
+    fld = Field.rectangle(4, 4, drone=drone)
+    with pytest.warns(UserWarning, match="paper model"):
+        env = AgriSprayEnv(fld)
+    env.reset(seed=0)
+    _, reward, *_ = env.step(1)
+    assert reward == pytest.approx(-1.0)  # still the paper's leg: 5 m at 5 m/s
+
+
+def test_window_env_pickles_mid_episode(ring_field):
+    env = AgriSprayEnv(ring_field, observation="window", window=5)
+    env.reset(seed=1)
+    env.step(env.cell_to_action(1))
+    clone = pickle.loads(pickle.dumps(env))
+    a, b = env.step(env.cell_to_action(2)), clone.step(clone.cell_to_action(2))
+    assert a[1] == b[1] and a[4]["tour"] == b[4]["tour"] == (0, 1, 2)
+    assert all(np.array_equal(a[0][k], b[0][k]) for k in a[0])
