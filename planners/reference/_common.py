@@ -23,7 +23,7 @@ import numpy as np
 
 from agri_gym.field import Field
 from agri_gym.tour import travel_time_matrix
-from planners.base import Stopwatch, check_seed, check_time_limit
+from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
 
 #: Rows converted at a time when a travel-time matrix is turned into integers, so that the
 #: float temporaries stay a few tens of MB even for 10,000 targets.
@@ -64,6 +64,58 @@ def default_limit(value: object) -> float:
     return limit
 
 
+#: Seconds per target pair to build the dense matrix (measured on the loaded 2-core machine:
+#: ~1.7e-7 without obstacles, ~7e-7 with them at 8,400-10,000 targets; rounded up).
+DENSE_S_PER_PAIR = (2e-7, 8e-7)
+#: Share of the budget the dense matrix may take before a planner that needs it falls back.
+DENSE_BUDGET_SHARE = 0.6
+
+
+class NoTimeForDense(ValueError):
+    """The dense travel-time matrix would not be built within the planner's budget."""
+
+
+def dense_estimate_s(field: Field) -> float:
+    """Estimated seconds to build ``travel_time_matrix(field)``; 0 when it is cached."""
+    if "_dist" in field.__dict__ or field.n_targets < 1500:
+        return 0.0
+    pairs = field.n_targets * (field.n_targets - 1) / 2
+    return pairs * DENSE_S_PER_PAIR[1 if field.has_obstacles else 0]
+
+
+def dense_budget_guard(plan: Any) -> Any:
+    """Decorate a ``plan`` that needs the dense matrix: fall back when it can't be built in time.
+
+    The fallback is the nearest-neighbour tour on exact candidate lists (no dense matrix),
+    labelled ``info["fallback"]``, so the budget holds at every size and a tour always comes back.
+    """
+    import functools
+
+    @functools.wraps(plan)
+    def guarded(self: Any, field: Any, **kwargs: Any) -> PlanResult:
+        try:
+            return plan(self, field, **kwargs)  # type: ignore[no-any-return]
+        except NoTimeForDense as exc:
+            watch = Stopwatch()
+            checked = check_field(field)
+            with watch.solver():
+                order = greedy_order_sparse(checked, int(checked.target_position[checked.start]))
+            info = {
+                "feasible": True,
+                "fallback": f"greedy on candidate lists: {exc.args[0]}",
+                "params": params_of(self),
+            }
+            return PlanResult(
+                to_cells(checked, order),
+                watch.wall_s + exc.args[1],
+                watch.solver_s,
+                self.name,
+                info,
+            )
+
+    return guarded
+
+
 def search_setup(
     field: object, seed: object, time_limit_s: object, default_limit_s: float
 ) -> tuple[Field, int | None, float, Stopwatch, np.ndarray, int]:
@@ -77,6 +129,13 @@ def search_setup(
     seed_ = check_seed(seed)
     watch = Stopwatch()
     start = int(checked.target_position[checked.start])
+    estimate = dense_estimate_s(checked)
+    if estimate > DENSE_BUDGET_SHARE * limit:
+        raise NoTimeForDense(
+            f"the dense matrix of {checked.n_targets} targets would take ~{estimate:.0f} s of "
+            f"the {limit:g} s budget",
+            watch.wall_s,
+        )
     return checked, seed_, limit, watch, travel_time_matrix(checked), start
 
 

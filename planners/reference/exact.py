@@ -39,6 +39,7 @@ from planners.reference._common import (
     check_int,
     check_scale,
     default_limit,
+    dense_budget_guard,
     greedy_order,
     mst_bound_s,
     params_of,
@@ -155,6 +156,7 @@ class ExactPlanner:
         if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 < share < 1:
             raise ValueError(f"hint_share must be a number in (0, 1), got {share!r}")
 
+    @dense_budget_guard
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:

@@ -31,6 +31,7 @@ from agri_gym.field import Field
 from planners.base import PlanResult
 from planners.reference._common import (
     default_limit,
+    dense_budget_guard,
     integer_costs,
     open_path_from_cycle,
     params_of,
@@ -110,6 +111,7 @@ class FastTSPPlanner:
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
             raise ValueError(f"threads must be an integer >= 1, got {self.threads!r}")
 
+    @dense_budget_guard
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:

@@ -43,6 +43,7 @@ from planners.reference._common import (
     check_int,
     check_scale,
     default_limit,
+    dense_budget_guard,
     greedy_order,
     integer_costs,
     mst_bound_s,
@@ -207,6 +208,7 @@ class LKHPlanner:
         object.__setattr__(self, "scale", check_scale(self.scale))
         object.__setattr__(self, "time_limit_s", default_limit(self.time_limit_s))
 
+    @dense_budget_guard
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:

@@ -31,6 +31,7 @@ from planners.reference._common import (
     check_int,
     check_scale,
     default_limit,
+    dense_budget_guard,
     greedy_order,
     integer_costs,
     params_of,
@@ -222,6 +223,7 @@ class ORToolsPlanner:
             check_int(self.matrix_max_targets, "matrix_max_targets", 0),
         )
 
+    @dense_budget_guard
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:
