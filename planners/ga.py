@@ -62,6 +62,7 @@ from typing import Any
 import numpy as np
 
 from agri_gym.field import Field
+from agri_gym.motion import tour_time_s
 from agri_gym.tour import travel_time_matrix
 from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
 
@@ -370,7 +371,12 @@ class GAPlanner:
         m = others.size
         seed_seq = np.random.SeedSequence(seed)
         rng = np.random.default_rng(seed_seq)
-        info: dict[str, Any] = {"params": self.params, "seed": seed}
+        turns = field.drone.motion == "stop-and-turn"
+        info: dict[str, Any] = {
+            "params": self.params,
+            "seed": seed,
+            "objective": OBJECTIVE_TURNS if turns else OBJECTIVE_PAPER,
+        }
 
         if m <= 2:
             # Fewer than 3 genes leave nothing for crossover to mix: enumerate instead.
@@ -396,7 +402,14 @@ class GAPlanner:
         def costs(genes: np.ndarray) -> np.ndarray:
             g = genes.astype(np.int64, copy=False)
             pos = others[g]
-            total = t_start[g[:, 0]] + t_others[pos[:, :-1], pos[:, 1:]].sum(axis=1)
+            if turns:
+                # the exact objective under the model, one tour at a time
+                targets = field.targets
+                total = np.array(
+                    [tour_time_s(field, targets[np.concatenate([[start_pos], p])]) for p in pos]
+                )
+            else:
+                total = t_start[g[:, 0]] + t_others[pos[:, :-1], pos[:, 1:]].sum(axis=1)
             if self.operators == "pygad":
                 srt = np.sort(g, axis=1)
                 dups = (srt[:, 1:] == srt[:, :-1]).sum(axis=1)
@@ -504,10 +517,18 @@ class GAPlanner:
             best, extra = run_long(self, field, rng, pygad_seed, deadline, _distinct_parents)
         info: dict[str, Any] = {"params": self.params, "seed": seed, "pygad_seed": pygad_seed}
         info.update(extra)
+        info["objective"] = (
+            OBJECTIVE_TURNS if field.drone.motion == "stop-and-turn" else OBJECTIVE_PAPER
+        )
         valid = best.size == field.n_targets and np.unique(best).size == best.size
         info["feasible"] = bool(valid)
         tour = tuple(int(c) for c in field.targets[best]) if valid else ()
         return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
+
+
+#: ``info["objective"]``: what the fitness is.
+OBJECTIVE_TURNS = "flight time under stop-and-turn (motion.tour_time_s)"
+OBJECTIVE_PAPER = "flight time under paper (distance/speed)"
 
 
 def _path_cost(times: np.ndarray, start_pos: int, others: np.ndarray, genes: list[int]) -> float:

@@ -17,9 +17,9 @@ distinct chromosomes, elitism, ``on_generation`` stop); the operators are ours:
 * **polish** (off by default, a labelled variant): after the GA, 2-opt / or-opt on the
   candidate lists to convergence on the best tour; ``info`` reports its gain separately.
 
-The fitness is a pluggable :class:`TourCost` (``make_tour_cost``): today the sum of leg times
-(the paper's motion model); the stop-and-turn model replaces it there without touching the
-operators, which only use leg costs to steer.
+The fitness is a pluggable :class:`TourCost` (``make_tour_cost``): the sum of leg times under
+the paper's model, the exact ``motion.tour_time_s`` under stop-and-turn (:class:`MotionCost`);
+the operators only use leg costs to steer.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from agri_gym.field import Field
+from agri_gym.motion import tour_time_s
 from agri_gym.tour import travel_time_matrix
 from planners import ga_ops as _ga_ops
 from planners.ga_ops import LegCosts
@@ -75,8 +76,29 @@ class LegSumCost:
         return total
 
 
+class MotionCost:
+    """The exact flight time under the field's motion model (:func:`motion.tour_time_s`)."""
+
+    unit = "s"
+
+    def __init__(self, field: Field) -> None:
+        self.field = field
+
+    def __call__(self, tours: np.ndarray) -> np.ndarray:
+        """One :func:`agri_gym.motion.tour_time_s` per row."""
+        targets = self.field.targets
+        rows = np.asarray(tours, dtype=np.int64)
+        return np.array([tour_time_s(self.field, targets[row]) for row in rows])
+
+
 def make_tour_cost(field: Field, legs: LegCosts) -> TourCost:
-    """The GA's fitness for ``field`` (the one place to plug another motion model's cost)."""
+    """The GA's fitness for ``field`` (the one place to plug another motion model's cost).
+
+    Under stop-and-turn the exact :func:`agri_gym.motion.tour_time_s`; the operators still
+    steer by leg costs, the selection and the reported best use this.
+    """
+    if field.drone.motion == "stop-and-turn":
+        return MotionCost(field)
     return LegSumCost(field, legs)
 
 
@@ -137,9 +159,11 @@ def run_long(
             f"nearest-neighbour on {legs.cand.shape[1]} candidates: 1 plain, {pop - 1} "
             f"perturbed (second-nearest with p={params.seed_noise})"
         ),
-        "fitness": f"leg-sum ({cost.unit}, {'dense' if legs.dense.shape[0] else 'sparse'})",
-        # Not silent: until make_tour_cost knows the field's motion model, say what it optimises.
-        "fitness_motion": "paper (leg times)",
+        "fitness": (
+            "motion.tour_time_s (stop-and-turn)"
+            if isinstance(cost, MotionCost)
+            else f"leg-sum ({cost.unit}, {'dense' if legs.dense.shape[0] else 'sparse'})"
+        ),
         "field_motion": str(field.drone.motion),
         "nn_cost": float(seed_costs[0]),
         "seed_best_cost": best.cost,

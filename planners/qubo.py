@@ -74,6 +74,7 @@ Fields with more than :data:`MAX_TARGETS` targets are refused with a ``ValueErro
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -117,6 +118,11 @@ DEFAULT_TIME_LIMIT_S = 0.1
 MAX_TARGETS = 144
 #: Above this many targets ``QuboPlanner`` plans by the decomposition (10x10 stays direct).
 DIRECT_MAX_TARGETS = 100
+#: Under stop-and-turn, fields up to this many targets get the degree-3 turn model
+#: (:mod:`planners.decompose.turns`; 16 targets: 43,875 dense triples, 910 non-zero on a 4x4).
+TURN_DIRECT_MAX_TARGETS = 16
+OBJECTIVE_TURNS = "flight time under stop-and-turn (pair + turn terms; samples ranked exactly)"
+OBJECTIVE_DISTANCE = "distance/speed proxy (travel_time_matrix)"
 BACKENDS = ("auto", "local", "amplify-ae")
 PENALTIES = ("shifted", "paper", "max-t")
 
@@ -663,6 +669,95 @@ class QuboPlanner:
         watch = Stopwatch()
         seed = check_seed(seed) if seed is not None else self.seed
         backend = _resolve_backend(self.backend, self.token)
+        turns = isinstance(field, Field) and field.drone.motion == "stop-and-turn"
+        if turns and 1 < field.n_targets <= TURN_DIRECT_MAX_TARGETS:
+            return self._plan_turns(field, seed, time_limit_s, backend, watch)
+        result = self._plan_distance(field, seed, time_limit_s, backend, watch)
+        objective = OBJECTIVE_DISTANCE
+        if turns:
+            objective += " (the field says stop-and-turn; not modelled at this size)"
+        return dataclasses.replace(result, info={**result.info, "objective": objective})
+
+    def _plan_turns(
+        self,
+        field: Field,
+        seed: int | None,
+        time_limit_s: float | None,
+        backend: str,
+        watch: Stopwatch,
+    ) -> PlanResult:
+        """The degree-3 stop-and-turn model through ``amplify.solve`` (any Amplify client).
+
+        A quadratic client (the local engine) gets Amplify's default quadratisation
+        (``Substitute``: one auxiliary binary per product of two variables in a cubic term).
+        """
+        import amplify
+
+        from agri_gym.motion import tour_time_s
+        from planners.decompose.turns import build_turn_qubo
+
+        warm_s = 0.0
+        if backend == "local":
+            from planners.engine import warmup
+
+            # kernel loading, once per process (like the decomposition's); reported apart
+            warm_s = warmup("all")
+        limit = _limit(time_limit_s, self.time_limit_s)
+        tq = build_turn_qubo(field)
+        # Amplify's conversion and quadratisation, and the decoding, around the search
+        reserve = 0.05 + 4e-6 * (tq.n_cubic + tq.size**3)
+        spent = watch.wall_s - warm_s
+        solver_limit = limit if time_limit_s is None else max(0.1 * limit, limit - spent - reserve)
+        client = self._client(backend, solver_limit, seed)
+        t0 = time.perf_counter()
+        result = amplify.solve(tq.model, client, filter_solution=False)
+        call_s = time.perf_counter() - t0
+        best: tuple[float, float, np.ndarray] | None = None
+        for sol in result.solutions:
+            x = np.rint(np.asarray(tq.variables.evaluate(sol.values), dtype=np.float64))
+            order = tq.decode(x)
+            if order is None:
+                continue
+            exact = tour_time_s(field, field.targets[order])
+            if best is None or exact < best[0]:
+                best = (exact, float(sol.objective), order)
+        info: dict[str, Any] = {
+            "objective": OBJECTIVE_TURNS,
+            "method": "direct-turns",
+            "num_variables": tq.size**2,
+            "num_cubic_terms": tq.n_cubic,
+            "num_cubic_terms_dense": tq.n_cubic_dense,
+            "quadratized_variables": len(result.intermediate.model.objective.variables),
+            "quadratization": "Substitute (amplify default)" if backend == "local" else "none",
+            "build_time_s": tq.build_time_s,
+            "warmup_s": warm_s,
+            "solve_call_s": call_s,
+            "num_solutions": len(result.solutions),
+            "params": {
+                "backend": backend,
+                "lambda": tq.lam,
+                "time_limit_s": limit,
+                "solver_time_limit_s": solver_limit,
+                "seed": seed,
+            },
+            "repaired": False,
+        }
+        if best is None:
+            info["feasible"] = False
+            return PlanResult((), watch.wall_s, call_s, self.name, info)
+        info.update(feasible=True, energy=best[1], energy_offset_s=tq.offset_s)
+        tour = tuple(int(c) for c in field.targets[best[2]])
+        return PlanResult(tour, watch.wall_s, _execution_time_s(result, call_s), self.name, info)
+
+    def _plan_distance(
+        self,
+        field: Field,
+        seed: int | None,
+        time_limit_s: float | None,
+        backend: str,
+        watch: Stopwatch,
+    ) -> PlanResult:
+        """The paper's distance QUBO, direct or by the decomposition."""
         if isinstance(field, Field) and field.n_targets > self.direct_max_targets:
             return self._plan_decomposed(field, seed, time_limit_s, backend, watch)
         limit = _limit(time_limit_s, self.time_limit_s)

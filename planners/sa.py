@@ -29,6 +29,7 @@ exporting the QUBO included: SA stops before a read predicted to end past it (it
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -298,7 +299,20 @@ class SAPlanner:
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:
-        """Export the QUBO, sample it, decode the lowest-energy feasible sample."""
+        """Export the QUBO, sample it, decode the lowest-energy feasible sample.
+
+        ``info["objective"]`` says what was sampled: the distance QUBO, under either motion
+        model (dwave-samplers takes quadratic models; the stop-and-turn terms are not given).
+        """
+        result = self._plan(field, seed=seed, time_limit_s=time_limit_s)
+        objective = "distance/speed proxy (travel_time_matrix QUBO)"
+        if isinstance(field, Field) and field.drone.motion == "stop-and-turn":
+            objective += " (the field says stop-and-turn; the turn terms are not given to SA)"
+        return dataclasses.replace(result, info={**result.info, "objective": objective})
+
+    def _plan(
+        self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
+    ) -> PlanResult:
         watch = Stopwatch()
         seed = check_seed(seed) if seed is not None else self.seed
         limit = check_time_limit(time_limit_s, self.time_limit_s)

@@ -1,0 +1,194 @@
+"""The paper's QUBO with the stop-and-turn terms, for a whole small field (``qubo`` direct).
+
+Under ``DroneSpec(motion="stop-and-turn")`` the flight time of an order is the sum of the
+local terms of :func:`agri_gym.motion.path_cost_terms`: ``pair_s`` over consecutive targets,
+``turn_s`` over three consecutive ones (padded with ``-1``, "at rest", at both ends) and
+``hop_s`` over four. The model here carries the first two, i.e. the paper's QUBO plus::
+
+    sum_t sum_{i,j,k} turn_s(i, j, k) x[t, i] x[t+1, j] x[t+2, k]
+
+and the boundary triples ``(-1, start, x1)`` (linear), ``(start, x1, x2)`` and
+``(x_{m-1}, x_m, -1)`` (quadratic). ``hop_s`` (degree 4: a run that is one short leg, charged
+``stop_s`` instead of its exact ``o(d)``; 0.17 s per 5 m hop at the defaults) is left out of
+the model: the pair + turn sum is an upper bound under the trapezoid, and the planner picks
+among the solver's feasible samples by the exact :func:`agri_gym.motion.tour_time_s`.
+
+Which triples matter: ``turn_s`` is ``stop_s`` on almost every triple (any change of heading),
+so it is written as ``stop_s + delta`` and the constant goes to the offset (a permutation has
+exactly one triple per step). ``delta`` is non-zero only where ``i -> j -> k`` flies straight
+on (``-stop_s``) or a leg is a detour (its end runs are charged exactly): a few percent of the
+``m^3`` triples (numbers in ``docs/turns.md``), and only those become degree-3 terms.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from agri_gym import Field
+from agri_gym.motion import PathCostTerms, path_cost_terms
+
+if TYPE_CHECKING:
+    import amplify
+
+__all__ = ["TurnQubo", "build_turn_qubo"]
+
+
+@dataclass(frozen=True, eq=False)
+class TurnQubo:
+    """The degree-3 model of one field and the map back to tours.
+
+    Attributes:
+        field: the field.
+        terms: the motion terms the model is built from.
+        model: the Amplify model (objective, one-hot constraints weighted ``lam``).
+        variables: the ``(m, m)`` binaries; row ``r`` is step ``r + 1``, column ``c`` is
+            ``field.targets[others[c]]``.
+        others: target positions of the columns (the start left out).
+        start: the start's position.
+        pair: ``(n, n)`` ``pair_s`` minus ``shift_s`` off the diagonal.
+        cube: ``(m, m, m)`` ``delta`` of the inner triples (``turn_s - stop_s``).
+        shift_s: subtracted from every leg (the shortest ``pair_s``), as the paper's shift.
+        lam: the one-hot weight.
+        offset_s: a feasible tour's energy plus this is its pair + turn sum (seconds).
+        n_cubic: non-zero degree-3 coefficients in the model.
+        n_cubic_dense: ``m^3 (m - 2)``, the count without the restriction.
+        build_time_s: seconds to build.
+    """
+
+    field: Field
+    terms: PathCostTerms
+    model: amplify.Model
+    variables: amplify.PolyArray
+    others: np.ndarray
+    start: int
+    pair: np.ndarray
+    cube: np.ndarray
+    shift_s: float
+    lam: float
+    offset_s: float
+    n_cubic: int
+    n_cubic_dense: int
+    build_time_s: float
+
+    @property
+    def size(self) -> int:
+        """``m``: the targets other than the start."""
+        return int(self.others.size)
+
+    def energy(self, order: np.ndarray) -> float:
+        """The model's objective for a feasible order of positions (start first), by hand.
+
+        Recomputed from ``pair`` / ``cube`` / the boundary triples, not by Amplify: tests use
+        it to check the model against :meth:`PathCostTerms.total_s`.
+        """
+        o = np.asarray(order, dtype=np.int64)
+        col = {int(p): c for c, p in enumerate(self.others)}
+        e = float(self.pair[o[:-1], o[1:]].sum())
+        d = self._delta
+        p = np.concatenate([[-1], o, [-1]])
+        for a, b, c in zip(p[:-2], p[1:-1], p[2:], strict=True):
+            if a >= 0 and c >= 0 and b != self.start and a != self.start:
+                e += float(self.cube[col[int(a)], col[int(b)], col[int(c)]])
+            else:
+                e += float(d(int(a), int(b), int(c)))
+        return e
+
+    def _delta(self, a: int, b: int, c: int) -> float:
+        value = self.terms.turn_s(np.array([a]), np.array([b]), np.array([c]))
+        return float(value[0]) - self.terms.stop_s
+
+    def decode(self, x: np.ndarray) -> np.ndarray | None:
+        """Positions (start first) of a feasible ``(m, m)`` assignment, else ``None``."""
+        x = np.asarray(x)
+        if self.size and not (np.all(x.sum(0) == 1) and np.all(x.sum(1) == 1)):
+            return None
+        return np.concatenate([[self.start], self.others[np.argmax(x, axis=1)]]).astype(np.int64)
+
+
+def build_turn_qubo(field: Field, lam: float | None = None) -> TurnQubo:
+    """Build the pair + turn model of ``field`` (any motion model; paper: no turn terms).
+
+    ``lam`` defaults to the paper-QUBO rule on the shifted pair costs (``planners.qubo``'s
+    ``"shifted"``) with every leg also charged one stop (``pair_s + stop_s``): a repaired
+    tour adds at most one leg, and its stop, per emptied slot.
+    """
+    from amplify import Model, VariableGenerator, einsum, one_hot
+
+    from planners.qubo import resolve_penalty
+
+    t0 = time.perf_counter()
+    terms = path_cost_terms(field)
+    n = field.n_targets
+    start = int(field.target_position[field.start])
+    others = np.array([k for k in range(n) if k != start], dtype=np.int64)
+    m = others.size
+    ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    raw = np.asarray(terms.pair_s(ii.ravel(), jj.ravel()), dtype=np.float64).reshape(n, n)
+    np.fill_diagonal(raw, 0.0)
+    stop = terms.stop_s
+    charged = raw + stop
+    np.fill_diagonal(charged, 0.0)
+    pen = resolve_penalty("shifted", charged, start)
+    shift = float(raw[~np.eye(n, dtype=bool)].min()) if n >= 2 else 0.0
+    pair = raw - shift
+    np.fill_diagonal(pair, 0.0)
+    lam_v = float(pen.lam) if lam is None else float(lam)
+
+    def delta(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+        return np.asarray(terms.turn_s(a, b, c), dtype=np.float64) - stop
+
+    cube = np.zeros((m, m, m))
+    if m >= 3:
+        a, b, c = np.meshgrid(others, others, others, indexing="ij")
+        cube = delta(a.ravel(), b.ravel(), c.ravel()).reshape(m, m, m)
+        # a triple with a repeated cell is never flown by a permutation
+        idx = np.arange(m)
+        cube[idx, idx, :] = 0.0
+        cube[:, idx, idx] = 0.0
+        cube[idx, :, idx] = 0.0
+    gen = VariableGenerator()
+    q = gen.array("Binary", shape=(m, m))
+    objective: Any = 0.0
+    n_cubic = 0
+    if m:
+        first = pair[start, others] + delta(np.full(m, -1), np.full(m, start), others)
+        objective = (q[0] * first).sum()
+        if m == 1:
+            objective = objective + (q[0] * delta(np.full(1, start), others, np.full(1, -1))).sum()
+        else:
+            inner = np.ascontiguousarray(pair[np.ix_(others, others)])
+            objective = objective + einsum("ij,ti,tj->", inner, q[:-1], q[1:])
+            oi, oj = np.repeat(others, m), np.tile(others, m)
+            head = delta(np.full(m * m, start), oi, oj).reshape(m, m)
+            tail = delta(oi, oj, np.full(m * m, -1)).reshape(m, m)
+            np.fill_diagonal(head, 0.0)
+            np.fill_diagonal(tail, 0.0)
+            objective = objective + einsum("ij,i,j->", head, q[0], q[1])
+            objective = objective + einsum("ij,i,j->", tail, q[m - 2], q[m - 1])
+        if m >= 3:
+            n_cubic = int(np.count_nonzero(cube)) * (m - 2)
+            # Amplify keeps only the non-zero products of the cube
+            objective = objective + einsum("ijl,ti,tj,tl->", cube, q[:-2], q[1:-1], q[2:])
+    # a permutation has m + 1 padded triples (each paid stop_s + delta) and m legs
+    offset = (m + 1) * stop + m * shift
+    model = Model(objective, lam_v * (one_hot(q, axis=1) + one_hot(q, axis=0)))
+    return TurnQubo(
+        field=field,
+        terms=terms,
+        model=model,
+        variables=q,
+        others=others,
+        start=start,
+        pair=pair,
+        cube=cube,
+        shift_s=shift,
+        lam=lam_v,
+        offset_s=float(offset),
+        n_cubic=n_cubic,
+        n_cubic_dense=int(m**3 * max(m - 2, 0)),
+        build_time_s=time.perf_counter() - t0,
+    )

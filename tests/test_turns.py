@@ -1,0 +1,115 @@
+"""Planners under stop-and-turn: the turn QUBO, the GA fitness, the objective labels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agri_gym import Field
+from agri_gym.field import DroneSpec
+from agri_gym.motion import path_cost_terms, tour_time_s
+
+TURNS = DroneSpec(motion="stop-and-turn")
+
+
+def _fields() -> list[Field]:
+    obstacle = Field.from_ascii(
+        """
+        ...
+        .#.
+        ...
+        """
+    )
+    return [Field.rectangle(2, 3), Field.rectangle(2, 4), Field.rectangle(3, 2), obstacle]
+
+
+def _evaluate(tq: object, x: np.ndarray) -> float:
+    """The Amplify objective at ``x``, term by term from ``Poly.as_dict`` (ids -> 0/1)."""
+    q = tq.variables  # type: ignore[attr-defined]
+    m = x.shape[0]
+    value = {q[r, c].as_variable().id: float(x[r, c]) for r in range(m) for c in range(m)}
+    terms = tq.model.objective.as_dict()  # type: ignore[attr-defined]
+    return float(sum(w * np.prod([value[i] for i in key]) for key, w in terms.items()))
+
+
+@pytest.mark.parametrize("field", _fields(), ids=lambda f: f"{f.rows}x{f.cols}")
+def test_turn_qubo_energy_is_the_motion_terms(field: Field) -> None:
+    """Amplify's objective of a decoded tour + offset = pair + turn terms of that tour."""
+    from planners.decompose.turns import build_turn_qubo
+
+    f = field.with_drone(TURNS)
+    tq = build_turn_qubo(f)
+    terms = path_cost_terms(f)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        order = np.concatenate([[tq.start], rng.permutation(tq.others)])
+        x = np.zeros((tq.size, tq.size))
+        col = {int(p): c for c, p in enumerate(tq.others)}
+        for step, p in enumerate(order[1:]):
+            x[step, col[int(p)]] = 1
+        amplify_energy = _evaluate(tq, x)
+        want = terms.total_s(order, hops=False)
+        assert amplify_energy + tq.offset_s == pytest.approx(want, abs=1e-9)
+        assert tq.energy(order) == pytest.approx(amplify_energy, abs=1e-9)
+        assert np.array_equal(tq.decode(x), order)
+        # the model is an upper bound of the exact time (trapezoid), equal without short hops
+        assert want >= tour_time_s(f, f.targets[order]) - 1e-9
+
+
+def test_turn_qubo_keeps_only_the_triples_that_matter() -> None:
+    from planners.decompose.turns import build_turn_qubo
+
+    tq = build_turn_qubo(Field.rectangle(3, 4).with_drone(TURNS))
+    # m = 11: 11^3 * 9 dense triples; straight-on triples are the only non-zero deltas here
+    assert tq.n_cubic_dense == 11**3 * 9
+    assert 0 < tq.n_cubic < tq.n_cubic_dense // 10
+
+
+@pytest.mark.parametrize(
+    "field",
+    [Field.rectangle(2, 3), Field.rectangle(2, 4), Field.rectangle(3, 3)],
+    ids=lambda f: f"{f.rows}x{f.cols}",
+)
+def test_qubo_optimal_against_exact_motion(field: Field) -> None:
+    from planners.exact_motion import ExactMotionPlanner
+    from planners.qubo import QuboPlanner
+
+    f = field.with_drone(TURNS)
+    exact = ExactMotionPlanner().plan(f)
+    res = QuboPlanner(backend="local").plan(f, seed=0, time_limit_s=2.0)
+    assert res.info["feasible"]
+    assert res.info["objective"].startswith("flight time under stop-and-turn")
+    assert sorted(res.tour) == sorted(int(c) for c in f.targets)
+    assert tour_time_s(f, res.tour) == pytest.approx(tour_time_s(f, exact.tour), abs=1e-9)
+
+
+def test_qubo_says_distance_under_paper() -> None:
+    from planners.qubo import QuboPlanner
+
+    res = QuboPlanner(backend="local").plan(Field.rectangle(2, 3), seed=0, time_limit_s=1.0)
+    assert res.info["objective"].startswith("distance/speed")
+
+
+@pytest.mark.parametrize("operators", ["pygad", "gx"])
+def test_ga_fitness_is_tour_time_under_stop_and_turn(operators: str) -> None:
+    from planners.ga import GAPlanner
+    from planners.ga_scale import MotionCost, make_tour_cost
+
+    f = Field.rectangle(3, 4).with_drone(TURNS)
+    cost = make_tour_cost(f, None)  # type: ignore[arg-type]
+    assert isinstance(cost, MotionCost)
+    rng = np.random.default_rng(0)
+    tours = np.array([np.concatenate([[0], rng.permutation(np.arange(1, 12))]) for _ in range(4)])
+    want = [tour_time_s(f, f.targets[t]) for t in tours]
+    assert cost(tours) == pytest.approx(want, abs=1e-12)
+    res = GAPlanner(operators=operators, generations=5, population=8, parents=4).plan(f, seed=1)
+    assert res.info["objective"] == "flight time under stop-and-turn (motion.tour_time_s)"
+    assert res.info["feasible"]
+
+
+def test_sa_says_what_it_was_given() -> None:
+    from planners.sa import SAPlanner
+
+    f = Field.rectangle(2, 3).with_drone(TURNS)
+    res = SAPlanner(num_reads=2, num_sweeps=50).plan(f, seed=0)
+    assert "turn terms are not given" in res.info["objective"]
