@@ -121,7 +121,10 @@ DIRECT_MAX_TARGETS = 100
 #: Under stop-and-turn, fields up to this many targets get the degree-3 turn model
 #: (:mod:`planners.decompose.turns`; 16 targets: 43,875 dense triples, 910 non-zero on a 4x4).
 TURN_DIRECT_MAX_TARGETS = 16
-OBJECTIVE_TURNS = "flight time under stop-and-turn (pair + turn terms; samples ranked exactly)"
+QUADRATIZATION = "IshikawaKZFD"
+OBJECTIVE_TURNS = (
+    "flight time under stop-and-turn (pair + turn + hop terms; samples ranked exactly)"
+)
 OBJECTIVE_DISTANCE = "distance/speed proxy (travel_time_matrix)"
 BACKENDS = ("auto", "local", "amplify-ae")
 PENALTIES = ("shifted", "paper", "max-t")
@@ -688,8 +691,10 @@ class QuboPlanner:
     ) -> PlanResult:
         """The degree-3 stop-and-turn model through ``amplify.solve`` (any Amplify client).
 
-        A quadratic client (the local engine) gets Amplify's default quadratisation
-        (``Substitute``: one auxiliary binary per product of two variables in a cubic term).
+        A quadratic client (the local engine) gets Amplify's ``IshikawaKZFD`` quadratisation
+        (one auxiliary binary per degree-3/4 term; exact as a minimum over the auxiliary, so no
+        penalty weight). Amplify's default, ``Substitute`` (an auxiliary per product of two
+        variables, held by a penalty), found the optimum far less often here (docs/turns.md).
         """
         import amplify
 
@@ -710,7 +715,9 @@ class QuboPlanner:
         solver_limit = limit if time_limit_s is None else max(0.1 * limit, limit - spent - reserve)
         client = self._client(backend, solver_limit, seed)
         t0 = time.perf_counter()
-        result = amplify.solve(tq.model, client, filter_solution=False)
+        result = amplify.solve(
+            tq.model, client, filter_solution=False, quadratization_method=QUADRATIZATION
+        )
         call_s = time.perf_counter() - t0
         best: tuple[float, float, np.ndarray] | None = None
         for sol in result.solutions:
@@ -728,7 +735,8 @@ class QuboPlanner:
             "num_cubic_terms": tq.n_cubic,
             "num_cubic_terms_dense": tq.n_cubic_dense,
             "quadratized_variables": len(result.intermediate.model.objective.variables),
-            "quadratization": "Substitute (amplify default)" if backend == "local" else "none",
+            "quadratization": QUADRATIZATION if backend == "local" else "none (degree 4 native)",
+            "num_quartic_terms": tq.n_quartic,
             "build_time_s": tq.build_time_s,
             "warmup_s": warm_s,
             "solve_call_s": call_s,

@@ -32,13 +32,14 @@ def _evaluate(tq: object, x: np.ndarray) -> float:
     return float(sum(w * np.prod([value[i] for i in key]) for key, w in terms.items()))
 
 
+@pytest.mark.parametrize("hops", [True, False])
 @pytest.mark.parametrize("field", _fields(), ids=lambda f: f"{f.rows}x{f.cols}")
-def test_turn_qubo_energy_is_the_motion_terms(field: Field) -> None:
+def test_turn_qubo_energy_is_the_motion_terms(field: Field, hops: bool) -> None:
     """Amplify's objective of a decoded tour + offset = pair + turn terms of that tour."""
     from planners.decompose.turns import build_turn_qubo
 
     f = field.with_drone(TURNS)
-    tq = build_turn_qubo(f)
+    tq = build_turn_qubo(f, hops=hops)
     terms = path_cost_terms(f)
     rng = np.random.default_rng(3)
     for _ in range(5):
@@ -48,12 +49,15 @@ def test_turn_qubo_energy_is_the_motion_terms(field: Field) -> None:
         for step, p in enumerate(order[1:]):
             x[step, col[int(p)]] = 1
         amplify_energy = _evaluate(tq, x)
-        want = terms.total_s(order, hops=False)
+        want = terms.total_s(order, hops=hops)
         assert amplify_energy + tq.offset_s == pytest.approx(want, abs=1e-9)
         assert tq.energy(order) == pytest.approx(amplify_energy, abs=1e-9)
         assert np.array_equal(tq.decode(x), order)
-        # the model is an upper bound of the exact time (trapezoid), equal without short hops
-        assert want >= tour_time_s(f, f.targets[order]) - 1e-9
+        exact = tour_time_s(f, f.targets[order])
+        # without hops an upper bound (trapezoid); with them exact when terms.exact
+        assert want >= exact - 1e-9
+        if hops and terms.exact:
+            assert want == pytest.approx(exact, abs=1e-9)
 
 
 def test_turn_qubo_keeps_only_the_triples_that_matter() -> None:

@@ -54,7 +54,9 @@ class TurnQubo:
         shift_s: subtracted from every leg (the shortest ``pair_s``), as the paper's shift.
         lam: the one-hot weight.
         offset_s: a feasible tour's energy plus this is its pair + turn sum (seconds).
-        n_cubic: non-zero degree-3 coefficients in the model.
+        hops: whether the degree-4 ``hop_s`` terms are in the model.
+        n_cubic: non-zero degree-3 coefficients in the model (turn terms).
+        n_quartic: non-zero degree-4 coefficients (hop terms, collinear windows only).
         n_cubic_dense: ``m^3 (m - 2)``, the count without the restriction.
         build_time_s: seconds to build.
     """
@@ -70,7 +72,9 @@ class TurnQubo:
     shift_s: float
     lam: float
     offset_s: float
+    hops: bool
     n_cubic: int
+    n_quartic: int
     n_cubic_dense: int
     build_time_s: float
 
@@ -95,6 +99,8 @@ class TurnQubo:
                 e += float(self.cube[col[int(a)], col[int(b)], col[int(c)]])
             else:
                 e += float(d(int(a), int(b), int(c)))
+        if self.hops and o.size > 1:
+            e += float(self.terms.hop_s(p[:-3], p[1:-2], p[2:-1], p[3:]).sum())
         return e
 
     def _delta(self, a: int, b: int, c: int) -> float:
@@ -109,7 +115,87 @@ class TurnQubo:
         return np.concatenate([[self.start], self.others[np.argmax(x, axis=1)]]).astype(np.int64)
 
 
-def build_turn_qubo(field: Field, lam: float | None = None) -> TurnQubo:
+def _hop_terms(terms: PathCostTerms, q: Any, start: int, others: np.ndarray) -> tuple[Any, int]:
+    """``sum_k hop_s(p_k .. p_k+3)`` as a polynomial, anchored so that it stays sparse.
+
+    Slots of the padded order: ``-1, start, X_1 .. X_m, -1``. A window whose end slot ``h``
+    is a variable is split with the anchor ``-1`` (valid on one-hot rows, ``sum_h x = 1``):
+    ``f(h, i, j, k) = f(-1, i, j, -1) + [f(h, i, j, -1) - f(-1, i, j, -1)] + [f(-1, i, j, k)
+    - f(-1, i, j, -1)] + [the rest]``; the first is a pair term (short straight legs), the
+    next two are non-zero only where a short leg is continued straight on, and the rest only
+    where it is continued at both ends (degree 4 on collinear windows).
+    """
+    from amplify import einsum
+
+    m = others.size
+    slots: list[int | None] = [-1, start, *([None] * m), -1]  # None: variable (row = slot - 2)
+    out: Any = 0.0
+    n4 = 0
+    letters = "abcd"
+
+    def add(window: list[int], tensor: np.ndarray) -> Any:
+        var = [s for s in window if slots[s] is None]
+        t = tensor.reshape([m] * len(var)) if var else tensor.reshape(())
+        if not var:
+            return float(t)
+        t = np.where(_distinct(len(var), m), t, 0.0)  # a permutation repeats no cell
+        if not np.any(t):
+            return 0.0
+        sub = "".join(letters[: len(var)])
+        spec = sub + "," + ",".join(sub) + "->"
+        return einsum(spec, np.ascontiguousarray(t), *(q[s - 2] for s in var))
+
+    def grid(window: list[int], fixed: dict[int, int]) -> list[np.ndarray]:
+        cands = [
+            np.array([fixed[s]])
+            if s in fixed
+            else (others if slots[s] is None else np.array([slots[s]]))
+            for s in window
+        ]
+        return [g.ravel() for g in np.meshgrid(*cands, indexing="ij")]
+
+    for k0 in range(m):  # windows k0 .. k0 + 3 of the m + 3 slots
+        w = [k0, k0 + 1, k0 + 2, k0 + 3]
+        ends = [s for s in (w[0], w[3]) if slots[s] is None]
+
+        def f(anchored: list[int], w: list[int] = w) -> tuple[list[int], np.ndarray]:
+            """The window with ``anchored`` slots set to -1 (and dropped from the window)."""
+            h, i, j, k = grid(w, dict.fromkeys(anchored, -1))
+            keep = [s for s in w if s not in anchored]
+            value = np.asarray(terms.hop_s(h, i, j, k), dtype=np.float64)
+            return keep, value.reshape([m for s in keep if slots[s] is None] or [1])
+
+        keep0, base = f(ends)
+        out = out + add(keep0, base)
+        if not ends:
+            continue
+        parts = []
+        for e in ends:
+            keep_e, part = f([s for s in ends if s != e])
+            axis = [s for s in keep_e if slots[s] is None].index(e)
+            diff = part - np.expand_dims(base, axis)
+            out = out + add(keep_e, diff)
+            parts.append(diff)
+        if len(ends) == 2:
+            keep_f, full = f([])
+            rest = full - parts[0][..., None] - parts[1][None, ...] - base[None, ..., None]
+            rest[np.abs(rest) <= 1e-12] = 0.0
+            n4 += int(np.count_nonzero(np.where(_distinct(rest.ndim, m), rest, 0.0)))
+            out = out + add(keep_f, rest)
+    return out, n4
+
+
+def _distinct(d: int, m: int) -> np.ndarray:
+    """``(m,) * d`` mask: True where the ``d`` indices are pairwise different."""
+    idx = np.meshgrid(*([np.arange(m)] * d), indexing="ij")
+    ok = np.ones([m] * d, dtype=bool)
+    for a in range(d):
+        for b in range(a + 1, d):
+            ok &= idx[a] != idx[b]
+    return ok
+
+
+def build_turn_qubo(field: Field, lam: float | None = None, hops: bool = True) -> TurnQubo:
     """Build the pair + turn model of ``field`` (any motion model; paper: no turn terms).
 
     ``lam`` defaults to the paper-QUBO rule on the shifted pair costs (``planners.qubo``'s
@@ -173,6 +259,10 @@ def build_turn_qubo(field: Field, lam: float | None = None) -> TurnQubo:
             n_cubic = int(np.count_nonzero(cube)) * (m - 2)
             # Amplify keeps only the non-zero products of the cube
             objective = objective + einsum("ijl,ti,tj,tl->", cube, q[:-2], q[1:-1], q[2:])
+    n_quartic = 0
+    if hops and m >= 1:
+        hop_poly, n_quartic = _hop_terms(terms, q, start, others)
+        objective = objective + hop_poly
     # a permutation has m + 1 padded triples (each paid stop_s + delta) and m legs
     offset = (m + 1) * stop + m * shift
     model = Model(objective, lam_v * (one_hot(q, axis=1) + one_hot(q, axis=0)))
@@ -188,7 +278,9 @@ def build_turn_qubo(field: Field, lam: float | None = None) -> TurnQubo:
         shift_s=shift,
         lam=lam_v,
         offset_s=float(offset),
+        hops=hops,
         n_cubic=n_cubic,
+        n_quartic=n_quartic,
         n_cubic_dense=int(m**3 * max(m - 2, 0)),
         build_time_s=time.perf_counter() - t0,
     )
