@@ -82,7 +82,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import timedelta
 from itertools import chain
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -121,7 +121,7 @@ DIRECT_MAX_TARGETS = 100
 #: Under stop-and-turn, fields up to this many targets get the degree-3 turn model
 #: (:mod:`planners.decompose.turns`; 16 targets: 43,875 dense triples, 910 non-zero on a 4x4).
 TURN_DIRECT_MAX_TARGETS = 16
-QUADRATIZATION = "IshikawaKZFD"
+QUADRATIZATION: Literal["IshikawaKZFD", "Substitute"] = "IshikawaKZFD"
 OBJECTIVE_TURNS = (
     "flight time under stop-and-turn (pair + turn + hop terms; samples ranked exactly)"
 )
