@@ -121,6 +121,7 @@ DIRECT_MAX_TARGETS = 100
 #: Under stop-and-turn, fields up to this many targets get the degree-3 turn model
 #: (:mod:`planners.decompose.turns`; 16 targets: 43,875 dense triples, 910 non-zero on a 4x4).
 TURN_DIRECT_MAX_TARGETS = 16
+TURN_REPLICAS = 32
 QUADRATIZATION: Literal["IshikawaKZFD", "Substitute"] = "IshikawaKZFD"
 OBJECTIVE_TURNS = (
     "flight time under stop-and-turn (pair + turn + hop terms; samples ranked exactly)"
@@ -713,7 +714,14 @@ class QuboPlanner:
         reserve = 0.05 + 4e-6 * (tq.n_cubic + tq.size**3)
         spent = watch.wall_s - warm_s
         solver_limit = limit if time_limit_s is None else max(0.1 * limit, limit - spent - reserve)
-        client = self._client(backend, solver_limit, seed)
+        replicas = self.num_replicas
+        if backend == "local" and replicas is None:
+            # measured on small obstacle fields: 8 replicas miss optima that 32 find in 2 s
+            self.num_replicas = TURN_REPLICAS
+        try:
+            client = self._client(backend, solver_limit, seed)
+        finally:
+            self.num_replicas = replicas
         t0 = time.perf_counter()
         result = amplify.solve(
             tq.model, client, filter_solution=False, quadratization_method=QUADRATIZATION
