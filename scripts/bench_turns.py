@@ -7,6 +7,7 @@ one row per field and the mean percent by which qubo beats the best of the two r
 
     python scripts/bench_turns.py --sizes 8 12 16 20 --seeds 0 1 --qubo-limit 2
     python scripts/bench_turns.py --sizes 50 --seeds 0 --qubo-limit 10
+    python scripts/bench_turns.py --optimality      # qubo vs exact-motion on 20 small fields
 """
 
 from __future__ import annotations
@@ -28,7 +29,11 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--qubo-limit", type=float, default=2.0, help="qubo time_limit_s")
     parser.add_argument("--lkh-limit", type=float, default=1.0, help="lkh time_limit_s")
+    parser.add_argument("--optimality", action="store_true", help="20 small fields vs exact")
     args = parser.parse_args()
+    if args.optimality:
+        optimality(args.qubo_limit)
+        return
 
     import planners
     from agri_gym import score_tour
@@ -64,6 +69,39 @@ def main() -> None:
             )
     better = sum(g > 0 for g in gains)
     print(f"qubo better on {better}/{len(gains)}; mean gain {np.mean(gains):.1f}%")
+
+
+def optimality(limit_s: float) -> None:
+    """Qubo against ``ExactMotionPlanner`` on 8 rectangles and 12 small irregular fields."""
+    from agri_gym import Field, score_tour
+    from agri_gym.field import DroneSpec
+    from agri_gym.generators import realistic_field
+    from planners.exact_motion import ExactMotionPlanner
+    from planners.qubo import QuboPlanner
+
+    drone = DroneSpec(motion="stop-and-turn")
+    sizes = [(2, 3), (3, 3), (2, 4), (3, 4), (2, 5), (2, 6), (4, 3), (6, 2)]
+    fields = [Field.rectangle(r, c) for r, c in sizes]
+    rng = np.random.default_rng(7)
+    k = 0
+    while len(fields) < 20 and k < 200:
+        k += 1
+        rows, cols = int(rng.integers(3, 6)), int(rng.integers(3, 6))
+        f = realistic_field(np.random.default_rng(k), rows, cols)
+        if 3 <= f.n_targets <= 12:
+            fields.append(f)
+    hits = 0
+    print(f"qubo time_limit_s={limit_s}: field, targets, exact s, qubo s, optimal")
+    for f in fields:
+        f = f.with_drone(drone)
+        te = score_tour(f, ExactMotionPlanner().plan(f).tour).flight_time_s
+        tq = score_tour(f, QuboPlanner(backend="local").plan(f, seed=0, time_limit_s=limit_s).tour)
+        ok = tq.flight_time_s <= te + 1e-9
+        hits += ok
+        print(
+            f"{f.rows}x{f.cols} {f.n_targets:>3} {te:8.3f} {tq.flight_time_s:8.3f} {ok}", flush=True
+        )
+    print(f"optimal on {hits}/{len(fields)}")
 
 
 if __name__ == "__main__":
