@@ -706,13 +706,14 @@ class QuboPlanner:
         if backend == "local":
             from planners.engine import warmup
 
-            # kernel loading, once per process (like the decomposition's); reported apart
+            # kernel loading, once per process: counts against the budget, as in the
+            # decomposition (the call's wall time is the contract)
             warm_s = warmup("all")
         limit = _limit(time_limit_s, self.time_limit_s)
         tq = build_turn_qubo(field)
         # Amplify's conversion and quadratisation, and the decoding, around the search
         reserve = 0.05 + 4e-6 * (tq.n_cubic + tq.size**3)
-        spent = watch.wall_s - warm_s
+        spent = watch.wall_s
         solver_limit = limit if time_limit_s is None else max(0.1 * limit, limit - spent - reserve)
         replicas = self.num_replicas
         if backend == "local" and replicas is None:
