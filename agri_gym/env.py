@@ -307,6 +307,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._speed = field.drone.speed_mps
         targets = np.asarray(field.targets, dtype=np.int64)
         self._targets = targets
+        self._t_cells = targets.tolist()
         start_pos = int(field.target_position[field.start])
         limit = DENSE_LIMIT if self._dense_limit is None else self._dense_limit
         if field.n_targets <= limit:
@@ -362,8 +363,9 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         local = self._observer.local_leg(self, prev, pos)
         if local is not None:
             return local
-        cells = self._targets
-        return float(self._geometry_legs(cells[prev : prev + 1], cells[pos : pos + 1])[0])
+        # one leg: the serial scalar path (no arrays, no thread pool)
+        cells = self._t_cells
+        return self.field.leg_distance_m(cells[prev], cells[pos]) / self._speed
 
     def _reset_state(self) -> None:
         fld = self.field
