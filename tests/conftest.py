@@ -28,6 +28,11 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     field.leg_distances_m(np.array([0, 1]), np.array([8, 7]))
     field.nearest_targets(2)
     field.distance_matrix_m  # noqa: B018
+    # a fresh venv compiles OR-Tools' bytecode on its first import: not inside a timed plan()
+    try:
+        from ortools.constraint_solver import pywrapcp  # noqa: F401
+    except ImportError:
+        pass
 
 
 #: 3x3 with a no-fly centre. Targets 0,1,2,3,5,6,7,8 (8 of them), start 0.

@@ -339,8 +339,9 @@ def test_exact_proves_6x6() -> None:
 @pytest.mark.parametrize("method", ["elkai", "ortools"])
 def test_lkh_open_end_on_rectangles(method: str) -> None:
     for field in (Field.rectangle(5, 5, start=(0, 4)), Field.rectangle(4, 6)):
-        # OR-Tools' guided local search runs to its limit; LKH stops when done.
-        result = planners.make("lkh", method=method, time_limit_s=0.5).plan(field, seed=0)
+        # OR-Tools' guided local search runs to its limit; LKH stops when done. The limit leaves
+        # room for a fresh venv's first import of OR-Tools (bytecode compiled on first use).
+        result = planners.make("lkh", method=method, time_limit_s=2.0).plan(field, seed=0)
         check_result(field, result, "lkh")
         assert result.info["method"] == method
         assert score_tour(field, result.tour).flight_time_s == pytest.approx(field.n_targets - 1)
