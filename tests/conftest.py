@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import pytest
@@ -29,10 +30,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     field.nearest_targets(2)
     field.distance_matrix_m  # noqa: B018
     # a fresh venv compiles OR-Tools' bytecode on its first import: not inside a timed plan()
-    try:
+    with contextlib.suppress(ImportError):
         from ortools.constraint_solver import pywrapcp  # noqa: F401
-    except ImportError:
-        pass
 
 
 #: 3x3 with a no-fly centre. Targets 0,1,2,3,5,6,7,8 (8 of them), start 0.
