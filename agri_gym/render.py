@@ -5,6 +5,7 @@ Matplotlib is imported only by :class:`HumanWindow` and :func:`plot_tour`.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -155,12 +156,21 @@ def plot_tour(
         colours[grid == kind] = np.array(colour) / 255.0
     ax.imshow(colours, extent=(0, field.cols * w, field.rows * w, 0))
     targets = [c for c in tour if 0 <= c < field.n_cells and field.target_position[c] >= 0]
-    p0, p1 = _flown_segments(field, targets)
     lw = 1.5 if max(field.rows, field.cols) <= 30 else 0.8
-    segments = list(np.stack([p0, p1], axis=1))
-    ax.add_collection(LineCollection(segments, colors="tab:red", lw=lw))
+    # a mission is drawn sortie by sortie (one colour each), split at the returns to the station
+    cuts = [k for k in range(1, len(targets) - 1) if targets[k] == field.start]
+    bounds = [0, *cuts, len(targets) - 1]
+    sorties = [targets[a : b + 1] for a, b in itertools.pairwise(bounds)] or [targets]
+    palette = plt.get_cmap("tab10")
+    for k, sortie in enumerate(sorties):
+        p0, p1 = _flown_segments(field, sortie)
+        colour = "tab:red" if len(sorties) == 1 else palette(k % 10)
+        label = f"sortie {k + 1}" if 1 < len(sorties) <= 10 else None
+        segments = list(np.stack([p0, p1], axis=1))
+        ax.add_collection(LineCollection(segments, colors=[colour], lw=lw, label=label))
     sx, sy = field.centre_m(field.start)
-    ax.plot([sx], [sy], "o", color="tab:blue", ms=8, label="start")
+    marker = "station" if field.drone.limited else "start"
+    ax.plot([sx], [sy], "o", color="tab:blue", ms=8, label=marker)
     if targets:
         ex, ey = field.centre_m(targets[-1])
         ax.plot([ex], [ey], "s", color="black", ms=6, label="end")

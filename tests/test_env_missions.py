@@ -84,3 +84,21 @@ def test_check_env_with_limits_and_turns() -> None:
         DroneSpec(motion="stop-and-turn", tank_l=0.2, battery_s=80.0)
     )
     check_env(agri_gym.env.AgriSprayEnv(field), skip_render_check=True)
+
+
+def test_a_mission_is_drawn_sortie_by_sortie(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from matplotlib import image
+
+    from agri_gym.render import plot_tour
+
+    field = Field.from_ascii(ARTS[1]).with_drone(DroneSpec(tank_l=0.2))
+    order = [int(t) for t in field.targets]
+    mission = split(field, [field.start, *[c for c in order if c != field.start]])
+    assert score_tour(field, mission).sorties >= 2
+    out = plot_tour(field, mission, tmp_path / "mission.png")
+    pixels = image.imread(out)
+    assert pixels.ndim == 3 and pixels.shape[0] > 100
+    # more than one line colour: the sorties are told apart
+    rgb = (pixels[..., :3] * 255).astype(int).reshape(-1, 3)
+    tab10 = {(31, 119, 180), (255, 127, 14), (44, 160, 44)}
+    assert len({tuple(c) for c in rgb.tolist()} & tab10) >= 2
