@@ -164,10 +164,10 @@ def plot_tour(
     palette = plt.get_cmap("tab10")
     for k, sortie in enumerate(sorties):
         p0, p1 = _flown_segments(field, sortie)
-        colour = "tab:red" if len(sorties) == 1 else palette(k % 10)
+        line_colour: Any = "tab:red" if len(sorties) == 1 else palette(k % 10)
         label = f"sortie {k + 1}" if 1 < len(sorties) <= 10 else None
         segments = list(np.stack([p0, p1], axis=1))
-        ax.add_collection(LineCollection(segments, colors=[colour], lw=lw, label=label))
+        ax.add_collection(LineCollection(segments, colors=[line_colour], lw=lw, label=label))
     sx, sy = field.centre_m(field.start)
     marker = "station" if field.drone.limited else "start"
     ax.plot([sx], [sy], "o", color="tab:blue", ms=8, label=marker)
