@@ -2,8 +2,9 @@
 
 Instances: realistic 20x20 and 30x30 fields (and the issue's 24x24 anchor) with a 10-20 L/ha
 prescription map, each tank-bound, battery-bound and mixed. Every tour is re-scored by
-``agri_gym.score_tour``; the table shows mission time and the gap to PyVRP. Rows go to
-``--json``.
+``agri_gym.score_tour``; the table shows mission time and the gap to PyVRP (``ga`` runs
+``planners.ga.SCALE_PARAMS``; every planner but PyVRP plans its order, then
+``planners.split``). Rows go to ``--json``.
 
 Usage::
 
@@ -42,6 +43,14 @@ def _serpentine(field: Field) -> list[int]:
     return [order[0], *[c for c in order[1:] if c != field.start]]
 
 
+def _make(name: str) -> Any:
+    if name == "ga":  # the long-tour GA: the paper's settings are for 36 targets
+        from planners.ga import SCALE_PARAMS
+
+        return planners.make("ga", **SCALE_PARAMS)
+    return planners.make(name)
+
+
 def instances(sizes: list[int]) -> list[tuple[str, Field]]:
     out = []
     rng = np.random.default_rng(24)
@@ -73,7 +82,7 @@ def main() -> None:
         results["serpentine+split"] = serp.mission_time_s
         for label, planner, limit in [
             ("pyvrp", planners.make("pyvrp"), args.pyvrp_s),
-            *[(p, planners.make(p), args.limit_s) for p in args.planners.split(",") if p],
+            *[(p, _make(p), args.limit_s) for p in args.planners.split(",") if p],
         ]:
             t0 = time.perf_counter()
             res = planner.plan(field, seed=0, time_limit_s=limit)
