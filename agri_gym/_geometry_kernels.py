@@ -78,6 +78,16 @@ def _axis_visible(
     return True
 
 
+@njit(cache=True, inline="always")
+def _grid_lines(u0: float, u1: float) -> tuple[int, int, int]:
+    """The integer grid lines strictly between ``u0`` and ``u1``: first, count and step."""
+    if u1 > u0:
+        first = math.floor(u0) + 1
+        return first, math.ceil(u1) - first, 1
+    first = math.ceil(u0) - 1
+    return first, first - math.floor(u1), -1
+
+
 @njit(cache=True)
 def visible(
     px: float, py: float, qx: float, qy: float, blocked: np.ndarray, real: np.ndarray
@@ -91,22 +101,8 @@ def visible(
         return _axis_visible(px, qx, py, blocked, real, True)
     if dx == 0.0:
         return _axis_visible(py, qy, px, blocked, real, False)
-    if dx > 0:
-        x_first = math.floor(px) + 1
-        nx = math.ceil(qx) - 1 - x_first + 1
-        x_step = 1
-    else:
-        x_first = math.ceil(px) - 1
-        nx = x_first - (math.floor(qx) + 1) + 1
-        x_step = -1
-    if dy > 0:
-        y_first = math.floor(py) + 1
-        ny = math.ceil(qy) - 1 - y_first + 1
-        y_step = 1
-    else:
-        y_first = math.ceil(py) - 1
-        ny = y_first - (math.floor(qy) + 1) + 1
-        y_step = -1
+    x_first, nx, x_step = _grid_lines(px, qx)
+    y_first, ny, y_step = _grid_lines(py, qy)
     ix = 0
     iy = 0
     t_prev = 0.0

@@ -27,9 +27,6 @@ from agri_gym.mission import LIMIT_RTOL
 
 __all__ = ["FlightState"]
 
-# the scorer's test for a leg that bends around an obstacle (agri_gym.motion.tour_polyline)
-_DETOUR_RTOL = 1e-13
-
 
 class FlightState:
     """The running flight of one episode on ``field``."""
@@ -85,7 +82,7 @@ class FlightState:
         ax, ay = self.field.centre_m(a)
         bx, by = self.field.centre_m(b)
         euclid = math.hypot(bx - ax, by - ay)
-        if distance_m > euclid * (1.0 + _DETOUR_RTOL) + 1e-12:
+        if motion.is_detour(distance_m, euclid):
             pts = self.field.leg_waypoints_m(a, b)
         else:
             pts = [(ax, ay), (bx, by)]
@@ -160,7 +157,7 @@ class FlightState:
             cx = (targets[candidates] % self.field.cols + 0.5) * self.field.cell_width_m
             cy = (targets[candidates] // self.field.cols + 0.5) * self.field.cell_width_m
             euclid = np.hypot(cx - cur_x, cy - cur_y)
-            detour = np.flatnonzero(legs_s * self.v > euclid * (1 + _DETOUR_RTOL) + 1e-12)
+            detour = np.flatnonzero(motion.is_detour(legs_s * self.v, euclid))
             for k in detour.tolist():
                 out_s[k] = motion.tour_time_s(
                     self.field, [int(targets[current]), int(targets[candidates[k]])]

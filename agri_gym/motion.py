@@ -44,6 +44,7 @@ __all__ = [
     "PathCostTerms",
     "PathTiming",
     "full_run_m",
+    "is_detour",
     "path_cost_terms",
     "path_timing",
     "rest_to_rest_time_s",
@@ -61,6 +62,16 @@ HEADING_TOL_RAD = 1e-9
 # is looked up as a detour polyline. False alarms only cost time (a collinear polyline merges
 # back into one run), so the threshold sits just above the rounding of the two distances.
 _DETOUR_RTOL = 1e-13
+
+
+def is_detour(distance_m: float | np.ndarray, straight_m: float | np.ndarray) -> np.ndarray:
+    """Whether a leg of flight distance ``distance_m`` bends around an obstacle (vectorised).
+
+    The one test for it (the scorer's polyline and the env's running flight use it alike).
+    """
+    return np.asarray(distance_m > straight_m * (1.0 + _DETOUR_RTOL) + 1e-12)
+
+
 # Bend points of detour legs already looked up, per field: a detour's path costs far more than
 # its distance, and the env, the GA and the bench score the same legs again and again.
 _WAYPOINTS: weakref.WeakKeyDictionary[Field, dict[tuple[int, int], list[tuple[float, float]]]] = (
@@ -277,7 +288,7 @@ def tour_polyline(
     )
     d = np.diff(centres, axis=0)
     euclid = np.hypot(d[:, 0], d[:, 1])
-    detour = np.flatnonzero(dist > euclid * (1.0 + _DETOUR_RTOL) + 1e-12)
+    detour = np.flatnonzero(is_detour(dist, euclid))
     counts = np.zeros(arr.size - 1, dtype=np.int64)
     if detour.size == 0:
         return centres, np.arange(1, arr.size)
@@ -418,7 +429,7 @@ class PathCostTerms:
         }
         # hashing a big Field is not free: look its cache up once per call
         cache = _LEGS.setdefault(fld, {}) if fld.has_obstacles else {}
-        for k in np.argwhere(ok & (dist > euclid * (1.0 + _DETOUR_RTOL) + 1e-12)):
+        for k in np.argwhere(ok & is_detour(dist, euclid)):
             key = tuple(k)
             leg = self._leg(int(a[key]), int(b[key]), cache)
             out["straight"][key] = leg.straight
