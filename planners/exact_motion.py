@@ -39,7 +39,7 @@ from agri_gym.field import Field
 from agri_gym.motion import HEADING_TOL_RAD, rest_to_rest_time_s, split_runs
 from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
 
-__all__ = ["ExactMotionPlanner", "stop_and_turn_dp"]
+__all__ = ["ExactMotionPlanner", "anchor_dp", "stop_and_turn_dp", "walk_back"]
 
 
 def _tables(fld: Field) -> dict[str, np.ndarray]:
@@ -99,18 +99,22 @@ def _tables(fld: Field) -> dict[str, np.ndarray]:
     return {"add": add, "new_anchor": new_anchor, "close": t(open_len)}
 
 
-def stop_and_turn_dp(fld: Field, deadline: float | None = None) -> tuple[list[int], float] | None:
-    """The optimal order (target positions, start first) and its flight time, or ``None``.
+def anchor_dp(
+    fld: Field, deadline: float | None = None
+) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
+    """The DP table over (subset with the start, last, anchor) and the tables it used.
 
-    ``deadline`` is a ``time.perf_counter()`` value; the DP gives up (``None``) past it.
+    ``dp[mask, last, anchor]`` is the least time of the runs already closed on a path from the
+    start (at rest) through ``mask`` (target positions, the start's bit set) ending at ``last``
+    with its open run anchored at ``anchor``; every subset is filled, so sorties of any subset
+    (:mod:`planners.exact_mission`) read it too. ``None`` once ``deadline`` (a
+    ``time.perf_counter()`` value) has passed.
     """
     n = fld.n_targets
     start = int(fld.target_position[fld.start])
-    if n == 1:
-        return [start], 0.0
     tab = _tables(fld)
-    add, new_anchor, close = tab["add"], tab["new_anchor"], tab["close"]
-    n_pts = close.shape[1]
+    add, new_anchor = tab["add"], tab["new_anchor"]
+    n_pts = tab["close"].shape[1]
     full = 1 << n
     dp = np.full((full, n, n_pts), np.inf)
     dp[1 << start, start, start] = 0.0
@@ -131,20 +135,43 @@ def stop_and_turn_dp(fld: Field, deadline: float | None = None) -> tuple[list[in
             cand = dp[sel] + add[None, :, :, nxt]  # (S, n, P)
             target = ((sel | (1 << nxt)) * n + nxt)[:, None, None] * n_pts
             np.minimum.at(flat, (target + new_anchor[None, :, :, nxt]).ravel(), cand.ravel())
-    final = dp[full - 1] + close
+    return dp, tab
+
+
+def walk_back(
+    dp: np.ndarray, tab: dict[str, np.ndarray], mask: int, last: int, anchor: int, start: int
+) -> list[int]:
+    """The order (target positions, start first) that reaches ``dp[mask, last, anchor]``."""
+    add, new_anchor = tab["add"], tab["new_anchor"]
+    # the predecessor whose candidate value is exactly the stored minimum
+    order = [last]
+    while mask != 1 << start:
+        prev = mask ^ (1 << last)
+        cand = dp[prev] + add[:, :, last]
+        hit = (new_anchor[:, :, last] == anchor) & (cand == dp[mask, last, anchor])
+        p_last, p_anchor = np.argwhere(hit)[0]
+        mask, last, anchor = prev, int(p_last), int(p_anchor)
+        order.append(last)
+    return order[::-1]
+
+
+def stop_and_turn_dp(fld: Field, deadline: float | None = None) -> tuple[list[int], float] | None:
+    """The optimal order (target positions, start first) and its flight time, or ``None``.
+
+    ``deadline`` is a ``time.perf_counter()`` value; the DP gives up (``None``) past it.
+    """
+    n = fld.n_targets
+    start = int(fld.target_position[fld.start])
+    if n == 1:
+        return [start], 0.0
+    found = anchor_dp(fld, deadline)
+    if found is None:
+        return None
+    dp, tab = found
+    final = dp[(1 << n) - 1] + tab["close"]
     last, anchor = np.unravel_index(int(np.argmin(final)), final.shape)
     best = float(final[last, anchor])
-    # walk back: the predecessor whose candidate value is exactly the stored minimum
-    order = [int(last)]
-    mask, cur_last, cur_anchor = full - 1, int(last), int(anchor)
-    while mask != 1 << start:
-        prev = mask ^ (1 << cur_last)
-        cand = dp[prev] + add[:, :, cur_last]
-        hit = (new_anchor[:, :, cur_last] == cur_anchor) & (cand == dp[mask, cur_last, cur_anchor])
-        p_last, p_anchor = np.argwhere(hit)[0]
-        mask, cur_last, cur_anchor = prev, int(p_last), int(p_anchor)
-        order.append(cur_last)
-    return order[::-1], best
+    return walk_back(dp, tab, (1 << n) - 1, int(last), int(anchor), start), best
 
 
 @dataclass(frozen=True)

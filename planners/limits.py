@@ -12,15 +12,48 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
+from collections.abc import Callable
 from typing import Any
 
 from agri_gym import Field
 from planners.base import Planner, PlanResult, check_time_limit
 
-__all__ = ["with_limits"]
+__all__ = ["route_first_split_second", "with_limits"]
 
 #: Part of the budget kept for the split (a linear pass, milliseconds at 10,000 targets).
 SPLIT_RESERVE = 0.05
+
+
+def route_first_split_second(
+    plan_open: Callable[..., PlanResult],
+    field: Field,
+    *,
+    seed: int | None = None,
+    time_limit_s: float | None = None,
+) -> PlanResult:
+    """Plan the open path with ``plan_open`` on ``field`` with its limits lifted, then split it.
+
+    The budget is shared: the open plan gets all but :data:`SPLIT_RESERVE` of it.
+    """
+    from planners.split import split
+
+    t0 = time.perf_counter()
+    limit = check_time_limit(time_limit_s, None)
+    inner_limit = None if limit is None else limit * (1.0 - SPLIT_RESERVE)
+    open_drone = dataclasses.replace(field.drone, tank_l=None, battery_s=None)
+    result = plan_open(field.with_drone(open_drone), seed=seed, time_limit_s=inner_limit)
+    info: dict[str, Any] = dict(result.info)
+    info["limits"] = "route first (the planner's open path), split second (planners.split)"
+    tour: tuple[int, ...] = ()
+    if result.tour:
+        try:
+            tour = split(field, result.tour)
+        except ValueError as exc:
+            info["feasible"] = False
+            info["split_error"] = str(exc)
+    else:
+        info["feasible"] = False
+    return PlanResult(tour, time.perf_counter() - t0, result.solver_time_s, result.planner, info)
 
 
 def _split_plan(base_plan: Any) -> Any:
@@ -30,27 +63,11 @@ def _split_plan(base_plan: Any) -> Any:
         """Plan ``field``; with a finite tank or battery, plan the order and split it."""
         if not isinstance(field, Field) or not field.drone.limited:
             return base_plan(self, field, seed=seed, time_limit_s=time_limit_s)  # type: ignore[no-any-return]
-        from planners.split import split
 
-        t0 = time.perf_counter()
-        limit = check_time_limit(time_limit_s, None)
-        inner_limit = None if limit is None else limit * (1.0 - SPLIT_RESERVE)
-        open_drone = dataclasses.replace(field.drone, tank_l=None, battery_s=None)
-        result = base_plan(self, field.with_drone(open_drone), seed=seed, time_limit_s=inner_limit)
-        info: dict[str, Any] = dict(result.info)
-        info["limits"] = "route first (the planner's open path), split second (planners.split)"
-        tour: tuple[int, ...] = ()
-        if result.tour:
-            try:
-                tour = split(field, result.tour)
-            except ValueError as exc:
-                info["feasible"] = False
-                info["split_error"] = str(exc)
-        else:
-            info["feasible"] = False
-        return PlanResult(
-            tour, time.perf_counter() - t0, result.solver_time_s, result.planner, info
-        )
+        def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
+            return base_plan(self, fld, **kwargs)  # type: ignore[no-any-return]
+
+        return route_first_split_second(plan_open, field, seed=seed, time_limit_s=time_limit_s)
 
     return plan
 

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from agri_gym import Field, travel_time_matrix
+from agri_gym.mission import LIMIT_RTOL
 from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
 from planners.reference._child import run_in_child
 
@@ -92,9 +93,14 @@ class PyVRPPlanner:
         ]
         if limited:
             depots = [pyvrp.Depot(location=0)]
-            tank = math.floor(drone.tank_l * _UL) if drone.tank_l is not None else 2**40
-            start_dose = math.ceil(dose[pos_start] * _UL)
-            shift = math.floor(drone.battery_s * _MS) if drone.battery_s is not None else 2**62
+            # the scorer's own tolerance, so a tank filled exactly (4 cells of 37.5 mL in 0.15 L,
+            # 149,999.99... uL in floats) is not a microlitre short
+            slack = 1.0 + LIMIT_RTOL
+            tank = math.floor(drone.tank_l * _UL * slack) if drone.tank_l is not None else 2**40
+            start_dose = round(dose[pos_start] * _UL)
+            shift = (
+                math.floor(drone.battery_s * _MS * slack) if drone.battery_s is not None else 2**62
+            )
             fixed = round(drone.turnaround_s * _MS)
             vehicle_types = [
                 pyvrp.VehicleType(

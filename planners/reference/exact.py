@@ -19,6 +19,11 @@
 Under ``motion="stop-and-turn"`` the call goes to :class:`planners.exact_motion.ExactMotionPlanner`
 (proven optimal up to 12 targets, the best serpentine above, ``optimal=False``).
 
+With a finite tank or battery (a mission of sorties) and up to ``mission_max_targets`` targets
+(14: ~1 s), the optimal mission of :mod:`planners.exact_mission` (every subset's best sortie,
+then the best partition; either motion model). Above, the open path above split into sorties by
+:func:`planners.split` (``optimal=False``).
+
 ``info["optimal"]`` is True only when optimality is proven: Held-Karp, CP-SAT's OPTIMAL on the
 full arc set (optimal for the rounded costs, so within ``info["rounding_bound_s"]`` of the
 true optimum), or a tour that meets the MST bound.
@@ -34,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from agri_gym.field import Field
-from planners.base import PlanResult, Stopwatch
+from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
 from planners.reference._common import (
     check_int,
     check_scale,
@@ -63,13 +68,16 @@ CP_SAT_READ_S_PER_ARC = 2e-6
 TARGET_FRACTION = 0.95
 
 
-def held_karp(times: np.ndarray, start: int) -> list[int]:
-    """The optimal open path from ``start`` through every node (Held-Karp, O(2^m m^2))."""
+def held_karp_table(times: np.ndarray, start: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Held-Karp over every subset: ``(dp, parent, others)``.
+
+    ``dp[mask, j]`` is the least time from ``start`` through the nodes ``others[mask's bits]``
+    ending at ``others[j]``; ``parent`` the position before it (-1 for the first). Every subset
+    is filled, so the sorties of any subset (:mod:`planners.exact_mission`) read it too.
+    """
     n = times.shape[0]
     others = np.array([k for k in range(n) if k != start], dtype=np.int64)
     m = others.size
-    if m == 0:
-        return [start]
     sub = times[np.ix_(others, others)]
     full = 1 << m
     dp = np.full((full, m), np.inf)
@@ -89,15 +97,27 @@ def held_karp(times: np.ndarray, start: int) -> list[int]:
             best = np.argmin(cand, axis=1)
             dp[sel, j] = cand[np.arange(sel.size), best]
             parent[sel, j] = best
-    mask = full - 1
-    j = int(np.argmin(dp[mask]))
+    return dp, parent, others
+
+
+def held_karp_walk(parent: np.ndarray, others: np.ndarray, mask: int, j: int) -> list[int]:
+    """The nodes (``start`` excluded) of the path that ends ``dp[mask, j]``, in order."""
     rev = []
     while j >= 0:
         rev.append(j)
         p = int(parent[mask, j])
         mask ^= 1 << j
         j = p
-    return [start, *(int(others[k]) for k in reversed(rev))]
+    return [int(others[k]) for k in reversed(rev)]
+
+
+def held_karp(times: np.ndarray, start: int) -> list[int]:
+    """The optimal open path from ``start`` through every node (Held-Karp, O(2^m m^2))."""
+    if times.shape[0] == 1:
+        return [start]
+    dp, parent, others = held_karp_table(times, start)
+    mask = (1 << others.size) - 1
+    return [start, *held_karp_walk(parent, others, mask, int(np.argmin(dp[mask])))]
 
 
 def held_karp_estimate_s(n: int) -> float:
@@ -124,6 +144,8 @@ class ExactPlanner:
         hint_share: fraction of the budget the fast-tsp hint may use when CP-SAT follows.
         cp_sat_max_targets: above this many targets CP-SAT is not tried (on a sparse circuit
             of 2,151 targets it never improved the hint in 10 s) and fast-tsp gets the budget.
+        mission_max_targets: largest target count whose mission (finite tank or battery) is
+            solved to optimality (``O(3^(n-1))`` partition; at most 16).
     """
 
     dp_max_targets: int = 16
@@ -133,7 +155,10 @@ class ExactPlanner:
     max_arcs: int = 40_000
     hint_share: float = 0.25
     cp_sat_max_targets: int = 1_000
+    mission_max_targets: int = 14
     name: str = field(default="exact", init=False)
+    #: Missions (a finite tank or battery) are solved here, not by ``planners.limits``.
+    handles_limits = True
 
     def __post_init__(self) -> None:
         dp_max = check_int(self.dp_max_targets, "dp_max_targets", 1)
@@ -147,6 +172,13 @@ class ExactPlanner:
         object.__setattr__(self, "scale", check_scale(self.scale))
         object.__setattr__(self, "num_workers", check_int(self.num_workers, "num_workers", 1))
         object.__setattr__(self, "max_arcs", check_int(self.max_arcs, "max_arcs", 1))
+        mission_max = check_int(self.mission_max_targets, "mission_max_targets", 1)
+        if mission_max > 16:
+            raise ValueError(
+                f"mission_max_targets={mission_max} is too large for the sortie partition "
+                f"(3^{mission_max - 1} subset pairs); use at most 16"
+            )
+        object.__setattr__(self, "mission_max_targets", mission_max)
         object.__setattr__(
             self,
             "cp_sat_max_targets",
@@ -156,11 +188,51 @@ class ExactPlanner:
         if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 < share < 1:
             raise ValueError(f"hint_share must be a number in (0, 1), got {share!r}")
 
-    @dense_budget_guard
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:
-        """The optimal tour when it can be proven within the limit, else the best one found."""
+        """The optimal tour when it can be proven within the limit, else the best one found.
+
+        With a finite tank or battery and at most ``mission_max_targets`` targets, the optimal
+        mission (:func:`planners.exact_mission.optimal_mission`); above, or when the budget
+        runs out first, the open path of this planner split into sorties (not proven).
+        """
+        if not isinstance(field, Field) or not field.drone.limited:
+            return self._plan_path(field, seed=seed, time_limit_s=time_limit_s)
+        from planners.limits import route_first_split_second
+
+        limit = check_time_limit(time_limit_s, None) or self.time_limit_s
+        check_seed(seed)
+        watch = Stopwatch()
+        reason = f"{field.n_targets} targets > mission_max_targets"
+        if field.n_targets <= self.mission_max_targets:
+            from planners.exact_mission import optimal_mission
+
+            with watch.solver():
+                tour = optimal_mission(field, watch.started + 0.8 * limit)
+            if tour is not None:
+                info = {
+                    "params": params_of(self),
+                    "time_limit_s": limit,
+                    "feasible": True,
+                    "optimal": True,
+                    "method": "sortie subsets + partition DP",
+                    "limits": "native: every subset's best sortie, then the best partition",
+                }
+                return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
+            reason = "time limit reached before the mission DP finished"
+        left = max(limit - watch.wall_s, 0.01)
+        result = route_first_split_second(self._plan_path, field, seed=seed, time_limit_s=left)
+        info = {**result.info, "optimal": False, "mission_fallback": reason}
+        return PlanResult(
+            result.tour, watch.wall_s, watch.solver_s + result.solver_time_s, self.name, info
+        )
+
+    @dense_budget_guard
+    def _plan_path(
+        self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
+    ) -> PlanResult:
+        """The open path (no limits): proven optimal where the budget allows."""
         if isinstance(field, Field) and field.drone.motion != "paper":
             # A leg's cost then depends on its run: the DP over subset x last x run anchor
             # (serpentine-best above its size), never a distance tour passed off as optimal.
