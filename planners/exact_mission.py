@@ -79,12 +79,12 @@ def _sortie_times(
     best = flat[np.arange(flat.shape[0]), arg]
     best[0] = 0.0
 
-    def order_of(mask: int) -> list[int]:
+    def anchor_order_of(mask: int) -> list[int]:
         last, anchor = np.unravel_index(int(arg[mask]), total.shape[1:])
         path = walk_back(dp, tab, int(full_mask[mask]), int(last), int(anchor), start)
         return path[1:]
 
-    return best, order_of
+    return best, anchor_order_of
 
 
 def optimal_mission(field: Field, deadline: float | None = None) -> tuple[int, ...] | None:
