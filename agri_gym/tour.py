@@ -29,6 +29,7 @@ __all__ = [
     "as_tour",
     "leg_time_s",
     "lower_bound_s",
+    "mission_lower_bound_s",
     "score_tour",
     "travel_time_matrix",
 ]
@@ -339,6 +340,30 @@ def lower_bound_s(field: Field) -> float:
             cached += _runs_bound_s(field)
         _LB_CACHE[field] = cached
     return cached
+
+
+def mission_lower_bound_s(field: Field) -> float:
+    """A lower bound on any valid tour's ``mission_time_s``: flight plus the fewest refills.
+
+    The sorties' paths together connect every target, so their flight is at least
+    :func:`lower_bound_s` (the runs argument holds sortie by sortie as well). A mission needs at
+    least ``k = max(ceil(total dose / tank), ceil(flight bound / battery))`` sorties, so
+    ``k - 1`` turnarounds. Equal to :func:`lower_bound_s` when nothing is limited.
+    """
+    field = _check_field(field)
+    bound = lower_bound_s(field)
+    drone = field.drone
+    if not drone.limited:
+        return bound
+    from agri_gym.mission import LIMIT_RTOL
+
+    sorties = 1
+    if drone.tank_l is not None:
+        total = float(field.target_dose_l.sum())
+        sorties = max(sorties, math.ceil(total / (drone.tank_l * (1 + LIMIT_RTOL)) - 1e-12))
+    if drone.battery_s is not None:
+        sorties = max(sorties, math.ceil(bound / (drone.battery_s * (1 + LIMIT_RTOL)) - 1e-12))
+    return bound + (sorties - 1) * drone.turnaround_s
 
 
 def _runs_bound_s(field: Field) -> float:

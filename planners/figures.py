@@ -10,6 +10,8 @@ results folder on any machine.
   joined; the irregular fields are unrelated fields, drawn per field as dots (no lines);
 * ``fig3_calc_time.png`` / ``fig3_irregular_calc_time.png``: the Fig. 3 analog, mean solver
   time (the paper's "calculation time") on a log scale;
+* ``fig_missions.png``: the missions suite: mean mission time (flight plus turnarounds) per
+  planner and field, with the reference, and the gap below (dots per field);
 * ``fig_scale.png``: the scale suite: gap to the reference, planning time (``plan()`` wall
   time) and peak RSS against the number of targets (log x), one line per planner and field
   family (rectangles solid, irregular fields dashed);
@@ -89,6 +91,14 @@ FIGURES: tuple[tuple[str, str, str, str, str, bool], ...] = (
         "Calculation time, irregular fields",
         "solver time (s, log scale)",
         True,
+    ),
+    (
+        "fig_missions.png",
+        "missions",
+        "flight_time_s",
+        "Mission time per planner: flight + 90 s per refill (tank / dose / battery)",
+        "mission time (s)",
+        False,
     ),
 )
 #: (file name, title) of the scale suite's figure.

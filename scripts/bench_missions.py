@@ -1,7 +1,9 @@
 """Tank, dose and battery: mission time of each planner against PyVRP (issue 11's goals).
 
-Instances: realistic 20x20 and 30x30 fields (and the issue's 24x24 anchor) with a 10-20 L/ha
-prescription map, each tank-bound, battery-bound and mixed. Every tour is re-scored by
+Instances: the ``missions`` suite of ``agri-spray bench``
+(:func:`planners.bench.instances.mission_instances`): realistic 20x20 and 30x30 fields (and the
+issue's 24x24 anchor) with a 10-20 L/ha prescription map, each tank-bound, battery-bound and
+mixed. Every tour is re-scored by
 ``agri_gym.score_tour``; the table shows mission time and the gap to PyVRP (``ga`` runs
 ``planners.ga.SCALE_PARAMS``; every planner but PyVRP plans its order, then
 ``planners.split``). Rows go to ``--json``.
@@ -20,18 +22,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 import planners
-from agri_gym import DroneSpec, Field, score_tour
-from agri_gym.generators import realistic_field
+from agri_gym import Field, score_tour
+from planners.bench.instances import mission_instances
 from planners.split import split
-
-LIMITS = {
-    "tank": {"tank_l": 8.0, "battery_s": None},
-    "battery": {"tank_l": None, "battery_s": 300.0},
-    "mixed": {"tank_l": 8.0, "battery_s": 300.0},
-}
 
 
 def _serpentine(field: Field) -> list[int]:
@@ -52,16 +46,8 @@ def _make(name: str) -> Any:
 
 
 def instances(sizes: list[int]) -> list[tuple[str, Field]]:
-    out = []
-    rng = np.random.default_rng(24)
-    anchor = Field.rectangle(24, 24, start=(0, 0)).with_dose(rng.uniform(10, 20, (24, 24)))
-    out.append(("rect-24x24-mixed", anchor.with_drone(DroneSpec(**LIMITS["mixed"]))))
-    for n in sizes:
-        base = realistic_field(np.random.default_rng(n), n, n, name=f"irregular-{n}x{n}")
-        base = base.with_dose(np.random.default_rng(n + 1).uniform(10, 20, (n, n)))
-        for kind, limits in LIMITS.items():
-            out.append((f"{base.name}-{kind}", base.with_drone(DroneSpec(**limits))))
-    return out
+    """The ``missions`` suite of ``agri-spray bench`` (one definition for both)."""
+    return [(inst.name, inst.field) for inst in mission_instances(sizes)]
 
 
 def main() -> None:

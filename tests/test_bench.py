@@ -149,12 +149,15 @@ def test_figures_and_table_come_from_the_rows_file_only(
     edited = []
     for r in rows:
         if r["planner"] == "greedy" and r["instance"] == "3x3":
-            r = {**r, "flight_time_s": 123.25}  # an edit in the file must show in the table
+            # an edit in the file must show in the table (ranked by mission time)
+            r = {**r, "flight_time_s": 123.25, "mission_time_s": 123.25}
         edited.append(json.dumps(r))
     (lone / "rows.jsonl").write_text("\n".join(edited) + "\n")
     written = figures.write_outputs(lone)
     names = sorted(p.name for p in written)
-    assert names == sorted([f[0] for f in figures.FIGURES] + ["table.md"])
+    suites = {r["suite"] for r in rows}
+    drawn = [f[0] for f in figures.FIGURES if f[1] in suites]
+    assert names == sorted([*drawn, "table.md"])
     for p in written:
         assert p.stat().st_size > 0
         if p.suffix == ".png":
@@ -324,8 +327,9 @@ def test_both_motions_in_one_run_dir_give_side_by_side_figures(tmp_path: Path) -
     assert refs[("3x3", "stop-and-turn")]["reference"] != "rectangle"
     figures.write_outputs(one.run_dir)
     figures.write_outputs(two.run_dir)
-    for name, *_ in figures.FIGURES:
-        assert _png_width(two.run_dir / name) > 1.5 * _png_width(one.run_dir / name)
+    for name, suite, *_ in figures.FIGURES:
+        if suite in ("paper", "irregular"):
+            assert _png_width(two.run_dir / name) > 1.5 * _png_width(one.run_dir / name)
     table = (two.run_dir / "table.md").read_text()
     assert "**Motion model: paper**" in table and "**Motion model: stop-and-turn**" in table
 
@@ -402,3 +406,33 @@ def planners_make_rows(fld: Field) -> list[int]:
     import planners
 
     return list(planners.make("serpentine", orientation="rows").plan(fld).tour)
+
+
+def test_missions_suite_ranks_by_mission_time(tmp_path: Path) -> None:
+    from planners.bench.instances import MISSION_TURNAROUND_S, resolve_instances
+
+    insts = resolve_instances(["missions-4"])
+    assert [i.name for i in insts] == [f"mission-4x4-{k}" for k in ("tank", "battery", "mixed")]
+    assert all(i.suite == "missions" and i.field.drone.limited for i in insts)
+    # the same cells under other limits (or none) are other instances: no resumed row is mixed up
+    prints = {i.fingerprint for i in insts}
+    assert len(prints) == 3
+    assert bench.fingerprint(insts[0].field.with_drone(Field.rectangle(1, 2).drone)) not in prints
+    out = bench.run_bench(
+        _config(tmp_path, instances=tuple(insts), seeds=(0,)), log=lambda _m: None
+    )
+    for row in out.rows:
+        field = next(i.field for i in insts if i.name == row["instance"])
+        score = score_tour(field, row["tour"])
+        assert row["valid"] and row["mission_time_s"] == score.mission_time_s
+        turnarounds = (row["sorties"] - 1) * MISSION_TURNAROUND_S
+        assert row["mission_time_s"] == pytest.approx(row["flight_time_s"] + turnarounds)
+        assert row["sorties"] >= 2  # the limits bind
+        # exact proves missions this small, and the gap is measured on mission time
+        assert row["reference"] == "exact" and row["reference_proven"]
+        assert row["gap_pct"] == pytest.approx(
+            100 * (row["mission_time_s"] / row["reference_s"] - 1)
+        )
+    figures.write_outputs(out.run_dir)
+    assert (out.run_dir / "fig_missions.png").stat().st_size > 0
+    assert "Mission time (s) on the missions" in (out.run_dir / "table.md").read_text()

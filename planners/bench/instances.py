@@ -10,12 +10,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agri_gym.field import Field
+from agri_gym.field import DEFAULT_DOSE_L_PER_HA, DroneSpec, Field
 
 #: The two irregular fields of ``--quick`` (obstacles + a non-corner start; a free track).
 QUICK_IRREGULAR: tuple[str, ...] = ("orchard-5x5", "track-5x6")
 #: The side lengths of the ``scale`` suite (a rectangle and an irregular field each).
 SCALE_SIZES: tuple[int, ...] = (20, 50, 100)
+#: The sides of the ``missions`` suite's realistic fields (each tank-, battery- and mixed-bound).
+MISSION_SIZES: tuple[int, ...] = (20, 30)
+#: (tank L, battery s) of each kind of mission at 24x24 (the issue's anchor: 8 L, 300 s); a
+#: field of side ``n < 20`` gets them scaled by ``(n / 24)^2`` so that they still bind.
+MISSION_LIMITS: dict[str, tuple[float | None, float | None]] = {
+    "tank": (8.0, None),
+    "battery": (None, 300.0),
+    "mixed": (8.0, 300.0),
+}
+#: Seconds on the ground per refill in the ``missions`` suite (a refill with a battery swap).
+MISSION_TURNAROUND_S = 90.0
 #: The motion models ``--motion`` accepts (:class:`agri_gym.field.DroneSpec`).
 MOTIONS: tuple[str, ...] = ("paper", "stop-and-turn")
 
@@ -63,9 +74,14 @@ def fingerprint(fld: Field) -> str:
     speed), so the rows of older runs still resume; any other drone adds its whole spec.
     """
     text = f"{fld.to_ascii()}|{fld.cell_width_m!r}|{fld.drone.speed_mps!r}"
-    if fld.drone.motion != "paper":
-        d = fld.drone
+    d = fld.drone
+    if d.motion != "paper":
         text += f"|{d.motion}|{d.accel_mps2!r}|{d.jerk_mps3!r}"
+    if d.limited or fld.dose_l_per_ha != DEFAULT_DOSE_L_PER_HA:
+        # a mission: the same cells under another tank, battery or prescription are another
+        # instance (the earlier hashes, of unlimited fields at the default dose, are kept)
+        dose = hashlib.sha1(fld.target_dose_l.tobytes()).hexdigest()[:12]
+        text += f"|{d.tank_l!r}|{d.battery_s!r}|{d.turnaround_s!r}|{dose}"
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
@@ -112,6 +128,59 @@ def scale_instances(sizes: Sequence[int] = SCALE_SIZES) -> list[Instance]:
             rng = np.random.default_rng(n)
             fields.append(generators.random_irregular_field(rng, n, n, name=f"irregular-{n}x{n}"))
     return [Instance(f.name, "scale", f) for f in fields]
+
+
+def mission_instances(
+    sizes: Sequence[int] = MISSION_SIZES, *, anchor: bool = True
+) -> list[Instance]:
+    """The ``missions`` suite: fields with a 10-20 L/ha prescription map and a finite tank/battery.
+
+    ``mission-24x24-mixed`` (the issue's anchor: a full 24x24 from a corner, 8 L, 300 s, 90 s
+    turnaround) when ``anchor``, then for each side ``n`` a realistic field
+    (:func:`agri_gym.generators.realistic_field`, seeded with ``n``) as ``mission-NxN-tank``,
+    ``-battery`` and ``-mixed`` (:data:`MISSION_LIMITS`). Every field is seeded, so the suite is
+    the same on every machine.
+    """
+    import numpy as np
+
+    from agri_gym.generators import realistic_field
+
+    out: list[Instance] = []
+    if anchor:
+        rng = np.random.default_rng(24)
+        field = Field.rectangle(24, 24, start=(0, 0), name="mission-24x24-mixed")
+        field = field.with_dose(rng.uniform(10.0, 20.0, (24, 24)))
+        drone = DroneSpec(tank_l=8.0, battery_s=300.0, turnaround_s=MISSION_TURNAROUND_S)
+        out.append(Instance(field.name, "missions", field.with_drone(drone)))
+    for n in sizes:
+        base = realistic_field(np.random.default_rng(n), n, n, name=f"mission-{n}x{n}")
+        base = base.with_dose(np.random.default_rng(n + 1).uniform(10.0, 20.0, (n, n)))
+        scale = 1.0 if n >= 20 else (n / 24.0) ** 2
+        for kind, (tank, battery) in MISSION_LIMITS.items():
+            drone = DroneSpec(
+                tank_l=None if tank is None else tank * scale,
+                battery_s=None if battery is None else battery * scale,
+                turnaround_s=MISSION_TURNAROUND_S,
+            )
+            name = f"{base.name}-{kind}"
+            field = dataclasses.replace(base.with_drone(drone), name=name)
+            out.append(Instance(name, "missions", field))
+    return out
+
+
+_MISSION_TOKEN = re.compile(r"^(?:missions-(\d+)|mission-(\d+)x\2-(tank|battery|mixed))$")
+
+
+def _mission_token(token: str) -> list[Instance] | None:
+    """``missions-N`` (the three missions of side N) or one mission by name; else None."""
+    if token == "mission-24x24-mixed":
+        return mission_instances((), anchor=True)
+    match = _MISSION_TOKEN.match(token)
+    if match is None:
+        return None
+    side = int(match.group(1) or match.group(2))
+    found = mission_instances((side,), anchor=False)
+    return found if match.group(1) else [i for i in found if i.name == token]
 
 
 _SCALE_TOKEN = re.compile(r"^(?:scale-(\d+)|(?:rect|irregular)-(\d+)x\2)$")
@@ -165,7 +234,8 @@ def field_from_token(token: str) -> Instance:
         return Instance(path.stem, "custom", fld)
     raise ValueError(
         f"unknown instance {token!r}: use 'paper', 'irregular', 'scale', a size like '6x6', "
-        f"'scale-20', 'rect-50x50', 'irregular-100x100', an irregular suite name "
+        f"'scale-20', 'rect-50x50', 'irregular-100x100', 'missions', 'missions-20', "
+        f"'mission-30x30-tank', an irregular suite name "
         f"({', '.join(suite)}) or the path of an ASCII field file"
     )
 
@@ -182,6 +252,8 @@ def resolve_instances(tokens: Sequence[str] | None, *, quick: bool = False) -> l
     The default is every paper rectangle and the whole irregular suite (``--quick``: the paper
     rectangles and two irregular fields). ``scale`` is the scale suite (20x20 .. 100x100),
     ``scale-N`` its two fields of side N, ``rect-NxN`` / ``irregular-NxN`` one of them.
+    ``missions`` is the tank / dose / battery suite (:func:`mission_instances`), ``missions-N``
+    its three missions on a field of side N, ``mission-NxN-tank`` (``-battery``, ``-mixed``) one.
     """
     from agri_gym.generators import irregular_suite, paper_instances
 
@@ -196,8 +268,10 @@ def resolve_instances(tokens: Sequence[str] | None, *, quick: bool = False) -> l
             found = [Instance(f.name, "irregular", f) for f in irregular_suite()]
         elif token == "scale":
             found = scale_instances()
+        elif token == "missions":
+            found = mission_instances()
         else:
-            found = _scale_token(token) or [field_from_token(token)]
+            found = _scale_token(token) or _mission_token(token) or [field_from_token(token)]
         for inst in found:
             same = next((o for o in out if o.name == inst.name), None)
             if same is None:

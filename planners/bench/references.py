@@ -14,7 +14,11 @@ from planners.bench.instances import Instance, fresh_field
 
 @dataclass(frozen=True)
 class Reference:
-    """The reference flight time of an instance, what gave it and whether it is proven optimal."""
+    """The reference time of an instance, what gave it and whether it is proven optimal.
+
+    The time is the mission time (:attr:`agri_gym.TourScore.mission_time_s`): the flight time
+    when nothing is limited, flight plus turnarounds for a mission of sorties.
+    """
 
     instance: str
     fingerprint: str
@@ -73,7 +77,7 @@ def _proved_optimal(info: Mapping[str, Any]) -> bool:
 
 _SERPENTINES = ("serpentine-best", "serpentine-rows", "serpentine-columns")
 # Reference solvers in order of preference when they tie.
-_REFERENCE_ORDER = ("exact", "rectangle", "fast-tsp", "lkh", *_SERPENTINES)
+_REFERENCE_ORDER = ("exact", "rectangle", "pyvrp", "fast-tsp", "lkh", *_SERPENTINES)
 #: Up to this many targets the reference runs ``exact`` and ``lkh``; above, the best of
 #: ``fast-tsp`` and ``lkh`` (both within ``big_time_limit_s``): exact search is hopeless there.
 EXACT_MAX_TARGETS = 150
@@ -87,9 +91,26 @@ _CANDIDATES: dict[str, tuple[str, dict[str, Any]]] = {
 }
 
 
+#: Up to this many targets a mission's reference is ``exact`` (proven: every subset's best
+#: sortie, then the best partition); above, PyVRP and the split tours of fast-tsp and LKH.
+MISSION_EXACT_MAX_TARGETS = 14
+
+
 def _solvers(
     fld: Field, exact_time_limit_s: float, big_time_limit_s: float, exact_max_targets: int
 ) -> tuple[tuple[str, float | None], ...]:
+    if fld.drone.limited:
+        if fld.n_targets <= MISSION_EXACT_MAX_TARGETS:
+            return (("exact", exact_time_limit_s),)
+        small = fld.n_targets <= exact_max_targets
+        solvers: tuple[tuple[str, float | None], ...] = (
+            ("pyvrp", big_time_limit_s),
+            ("fast-tsp", big_time_limit_s),
+            ("lkh", None if small else big_time_limit_s),
+        )
+        if fld.drone.motion != "paper":
+            solvers += (("serpentine-best", big_time_limit_s),)
+        return solvers
     if fld.n_targets <= exact_max_targets:
         out: tuple[tuple[str, float | None], ...] = (("exact", exact_time_limit_s), ("lkh", None))
     else:
@@ -114,6 +135,10 @@ def compute_reference(
     Up to ``exact_max_targets`` targets: exact, the rectangle optimum and LKH; above: the best of
     ``planners.make("fast-tsp")`` and ``planners.make("lkh")``, which a big rectangle flown from a
     corner skips (its optimum is known).
+    A mission (a finite tank or battery) is ranked by mission time: up to
+    :data:`MISSION_EXACT_MAX_TARGETS` targets ``exact`` proves it; above, the best of PyVRP and
+    fast-tsp / LKH split into sorties (and the best serpentine split, under stop-and-turn), its
+    bound :func:`agri_gym.tour.mission_lower_bound_s`.
     Whatever gave it, a reference that meets the MST lower bound (1e-9 relative) is proven. A
     solver that is not installed, not registered or fails on the field is skipped (its error is
     recorded in ``candidates``).
@@ -123,17 +148,17 @@ def compute_reference(
     ``exact``'s proof counts only when its ``info["motion"]`` says it optimised the field's
     model (until then it is a best-known tour like the others).
     """
-    from agri_gym.tour import lower_bound_s, score_tour
+    from agri_gym.tour import mission_lower_bound_s, score_tour
 
     t0 = time.perf_counter()
     # a copy: its caches (the dense matrix the solvers share) go when the reference is done
     fld = fresh_field(instance.field)
     motion = str(fld.drone.motion)
-    lower = lower_bound_s(fld)
+    lower = mission_lower_bound_s(fld)
     candidates: dict[str, Any] = {}
     proven: dict[str, bool] = {}
     values: dict[str, float] = {}
-    if motion == "paper" and _is_corner_rectangle(fld):
+    if motion == "paper" and _is_corner_rectangle(fld) and not fld.drone.limited:
         values["rectangle"] = (fld.n_targets - 1) * fld.cell_width_m / fld.drone.speed_mps
         proven["rectangle"] = True
         candidates["rectangle"] = {"flight_time_s": values["rectangle"]}
@@ -154,11 +179,13 @@ def compute_reference(
         if score is None or not score.valid:
             candidates[name] = {"error": "no valid tour", "feasible": False}
             continue
-        values[name] = score.flight_time_s
+        values[name] = score.mission_time_s
         same_model = motion == "paper" or result.info.get("motion") == motion
         proven[name] = name == "exact" and same_model and _proved_optimal(result.info)
         candidates[name] = {
             "flight_time_s": score.flight_time_s,
+            "mission_time_s": score.mission_time_s,
+            "sorties": score.sorties,
             "proven": proven[name],
             "wall_time_s": result.wall_time_s,
             "time_limit_s": limit,

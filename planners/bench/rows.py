@@ -48,6 +48,8 @@ ROW_FIELDS: tuple[str, ...] = (
     "feasible",
     "valid",
     "flight_time_s",
+    "mission_time_s",
+    "sorties",
     "reference_s",
     "reference",
     "reference_proven",
@@ -130,17 +132,22 @@ def make_row(
     tour = list(outcome["tour"])
     problems: list[str] = []
     flight: float | None = None
+    mission: float | None = None
+    sorties: int | None = None
     valid = False
     if tour:
         score = score_tour(fld, tour)
         valid = score.valid
         flight = _finite_or_none(score.flight_time_s)
+        # the benchmark ranks by mission time (flight time when nothing is limited)
+        mission = _finite_or_none(score.mission_time_s)
+        sorties = int(score.sorties)
         problems = list(score.problems)
     else:
         problems = ["no tour" + (" (planner error)" if outcome.get("error") else "")]
     gap = None
-    if valid and flight is not None and reference.reference_s > 0:
-        gap = 100.0 * (flight - reference.reference_s) / reference.reference_s
+    if valid and mission is not None and reference.reference_s > 0:
+        gap = 100.0 * (mission - reference.reference_s) / reference.reference_s
     row = {
         "key": task.key,
         "run": run,
@@ -160,6 +167,8 @@ def make_row(
         "feasible": bool(outcome.get("feasible", False)),
         "valid": valid,
         "flight_time_s": flight,
+        "mission_time_s": mission,
+        "sorties": sorties,
         "reference_s": reference.reference_s,
         "reference": reference.reference,
         "reference_proven": reference.proven,

@@ -146,12 +146,29 @@ def default_specs(*, quick: bool = False, amplify_token: bool | None = None) -> 
 
 def optional_specs() -> list[PlannerSpec]:
     """Specs that are only run when asked for by label (too slow for the default line-up)."""
+    from planners.ga import SCALE_PARAMS
+
     return [
         PlannerSpec.of(
             "fast-tsp",
             "fast-tsp",
             setting="reference",
             note="fast-tsp (local search on integer costs); a reference of the scale suite",
+        ),
+        PlannerSpec.of(
+            "pyvrp",
+            "pyvrp",
+            setting="reference",
+            note="PyVRP (hybrid genetic search): sorties as vehicles; the missions suite's "
+            "reference",
+        ),
+        PlannerSpec.of(
+            "ga-scale",
+            "ga",
+            dict(SCALE_PARAMS),
+            setting="project",
+            note="pygad with the project's long-tour operators (planners.ga.SCALE_PARAMS: "
+            "edge-assembly crossover, population 32, 16 parents), not the paper's settings",
         ),
         PlannerSpec.of(
             "ga-pygad",

@@ -24,6 +24,7 @@ __all__ = [
     "motions",
     "nums",
     "planner_order",
+    "tour_times",
 ]
 
 #: The suites the tables and figures know, with their headings, in table order.
@@ -31,6 +32,7 @@ SUITES: tuple[tuple[str, str], ...] = (
     ("paper", "paper rectangles"),
     ("irregular", "irregular fields"),
     ("scale", "scale suite (20x20 .. 100x100)"),
+    ("missions", "missions (prescription maps; tank, battery, both; 90 s turnaround)"),
 )
 
 # Table and legend order; labels not listed follow alphabetically.
@@ -68,6 +70,7 @@ class Cell:
     wall_mean: float | None
     peak_mb_mean: float | None = None
     added_mb_mean: float | None = None
+    sorties_mean: float | None = None
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
@@ -87,9 +90,15 @@ def nums(rows: Iterable[Mapping[str, Any]], key: str) -> list[float]:
     return out
 
 
+def tour_times(rows: Iterable[Mapping[str, Any]]) -> list[float]:
+    """The time each row is ranked by: its mission time (its flight time in older rows)."""
+    return [t for r in rows for t in nums([r], "mission_time_s") or nums([r], "flight_time_s")]
+
+
 def _cell(rows: Sequence[Mapping[str, Any]]) -> Cell:
     valid = [r for r in rows if r.get("valid")]
-    flight_mean, flight_std = _mean_std(nums(valid, "flight_time_s"))
+    flight_mean, flight_std = _mean_std(tour_times(valid))
+    sorties = nums(valid, "sorties")
     gaps = nums(valid, "gap_pct")
     solver = nums(rows, "solver_time_s")
     wall = nums(rows, "wall_time_s")
@@ -112,6 +121,7 @@ def _cell(rows: Sequence[Mapping[str, Any]]) -> Cell:
         wall_mean=statistics.fmean(wall) if wall else None,
         peak_mb_mean=statistics.fmean(peak) if peak else None,
         added_mb_mean=statistics.fmean(added) if added else None,
+        sorties_mean=statistics.fmean(sorties) if sorties else None,
     )
 
 
@@ -167,6 +177,8 @@ def _flight_cell(cell: Cell | None) -> str:
     text = f"{_f(cell.flight_mean)} ± {_f(cell.flight_std)}"
     if cell.gap_mean is not None:
         text += f" ({cell.gap_mean:+.1f}%)"
+    if cell.sorties_mean is not None and cell.sorties_mean > 1:
+        text += f", {cell.sorties_mean:.3g} sorties"
     if cell.n_valid < cell.n_runs:
         text += f" [{cell.n_valid}/{cell.n_runs} valid]"
     return text
@@ -288,7 +300,8 @@ def _motion_tables(rows: Sequence[Mapping[str, Any]]) -> list[str]:
         rule = "|---|---|---|" + "---|" * len(suite_labels)
         lines += [
             "",
-            f"Flight time (s) on the {heading}: mean ± std over seeds (mean gap to the reference)",
+            f"{'Mission' if suite == 'missions' else 'Flight'} time (s) on the {heading}: "
+            "mean ± std over seeds (mean gap to the reference)",
             "",
             head,
             rule,

@@ -217,6 +217,7 @@ class ExactPlanner:
                     "feasible": True,
                     "optimal": True,
                     "method": "sortie subsets + partition DP",
+                    "motion": field.drone.motion,
                     "limits": "native: every subset's best sortie, then the best partition",
                 }
                 return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
