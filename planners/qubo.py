@@ -576,6 +576,9 @@ class QuboPlanner:
     """
 
     name = "qubo"
+    #: Missions (a finite tank or battery): natively up to
+    #: :data:`planners.qubo_mission.MISSION_MAX_TARGETS` targets, route first and split above.
+    handles_limits = True
 
     def __init__(
         self,
@@ -673,6 +676,8 @@ class QuboPlanner:
         watch = Stopwatch()
         seed = check_seed(seed) if seed is not None else self.seed
         backend = _resolve_backend(self.backend, self.token)
+        if isinstance(field, Field) and field.drone.limited:
+            return self._plan_mission(field, seed, time_limit_s, backend, watch)
         turns = isinstance(field, Field) and field.drone.motion == "stop-and-turn"
         if turns and 1 < field.n_targets <= TURN_DIRECT_MAX_TARGETS:
             return self._plan_turns(field, seed, time_limit_s, backend, watch)
@@ -681,6 +686,61 @@ class QuboPlanner:
         if turns:
             objective += " (the field says stop-and-turn; not modelled at this size)"
         return dataclasses.replace(result, info={**result.info, "objective": objective})
+
+    def _plan_mission(
+        self,
+        field: Field,
+        seed: int | None,
+        time_limit_s: float | None,
+        backend: str,
+        watch: Stopwatch,
+    ) -> PlanResult:
+        """A mission of sorties: the Amplify mission model on small fields, split above.
+
+        Up to :data:`planners.qubo_mission.MISSION_MAX_TARGETS` targets the model of
+        :mod:`planners.qubo_mission`; above, this planner's open path split by
+        :func:`planners.split`.
+        """
+        from planners.limits import route_first_split_second
+        from planners.qubo_mission import MISSION_MAX_TARGETS, solve
+
+        if field.n_targets > MISSION_MAX_TARGETS or field.n_targets < 3:
+
+            def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
+                return QuboPlanner.plan(self, fld, **kwargs)
+
+            result = route_first_split_second(
+                plan_open, field, seed=seed, time_limit_s=time_limit_s
+            )
+            return dataclasses.replace(
+                result, info={**result.info, "method": "open path, then planners.split"}
+            )
+        warm_s = 0.0
+        if backend == "local":
+            from planners.engine import warmup
+
+            warm_s = warmup("all")
+        limit = _limit(time_limit_s, self.time_limit_s)
+        budget = limit if time_limit_s is None else limit - watch.wall_s
+        deadline = time.perf_counter() + 0.95 * budget
+        with watch.solver():
+            tour, info = solve(field, lambda s: self._client(backend, s, seed), deadline)
+        info.update(
+            method="mission model (sorties as slots, tank as less_equal)",
+            limits="native: sorties and the tank in the Amplify model (less_equal, integer "
+            + (
+                "slack, native on Amplify AE"
+                if backend == "amplify-ae"
+                else "slack penalised by Amplify for the local engine"
+            )
+            + "); the battery checked on decoding (not in the model)",
+            objective="mission time: legs + turnarounds ("
+            + ("exact" if field.drone.motion == "paper" else "distance proxy; ranked exactly")
+            + ")",
+            warmup_s=warm_s,
+            params={"backend": backend, "time_limit_s": limit, "seed": seed},
+        )
+        return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
 
     def _plan_turns(
         self,
