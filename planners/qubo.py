@@ -701,20 +701,10 @@ class QuboPlanner:
         :mod:`planners.qubo_mission`; above, this planner's open path split by
         :func:`planners.split`.
         """
-        from planners.limits import route_first_split_second
         from planners.qubo_mission import MISSION_MAX_TARGETS, solve
 
         if field.n_targets > MISSION_MAX_TARGETS or field.n_targets < 3:
-
-            def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
-                return QuboPlanner.plan(self, fld, **kwargs)
-
-            result = route_first_split_second(
-                plan_open, field, seed=seed, time_limit_s=time_limit_s
-            )
-            return dataclasses.replace(
-                result, info={**result.info, "method": "open path, then planners.split"}
-            )
+            return self._plan_mission_split(field, seed, time_limit_s, backend, watch)
         warm_s = 0.0
         if backend == "local":
             from planners.engine import warmup
@@ -741,6 +731,75 @@ class QuboPlanner:
             params={"backend": backend, "time_limit_s": limit, "seed": seed},
         )
         return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
+
+    def _plan_mission_split(
+        self,
+        field: Field,
+        seed: int | None,
+        time_limit_s: float | None,
+        backend: str,
+        watch: Stopwatch,
+    ) -> PlanResult:
+        """Above the mission model: sweep sectors, each a loop by the decomposition, split.
+
+        :func:`planners.sweep.sweep_mission` with loops from
+        :func:`planners.decompose.decompose` (``closed=True``: every step a QUBO solved by this
+        planner's client); the open path split (route first, split second) only if the sweep
+        gives nothing valid.
+        """
+        from planners.decompose import AmplifySolver, EngineSolver, decompose, default_budget_s
+        from planners.limits import route_first_split_second
+        from planners.sweep import sweep_mission
+
+        budget = check_time_limit(time_limit_s, None) or default_budget_s(field.n_targets)
+        if backend == "local":
+            from planners.engine import warmup
+
+            warmup("dense")
+            solver: Any = EngineSolver(num_replicas=self.num_replicas, device=self.device)
+        else:
+            solver = AmplifySolver(lambda lim, sd: self._client(backend, lim, sd))
+        settings = self._decompose_settings()
+        loops: list[dict[str, Any]] = []
+
+        def plan_loop(sub: Field, limit_s: float) -> Sequence[int]:
+            cells, loop_info = decompose(
+                sub,
+                solver,
+                time_limit_s=limit_s,
+                seed=0 if seed is None else seed,
+                settings=settings,
+                closed=True,
+            )
+            loops.append(loop_info["subproblems"])
+            return cells
+
+        deadline = watch.started + 0.95 * budget
+        with watch.solver():
+            tour, info = sweep_mission(field, plan_loop, deadline=deadline)
+        info.update(
+            method="sweep sectors, each a loop by the QUBO decomposition, then planners.split",
+            limits="cluster first (sweep sectors of equal dose), route each sector as a loop "
+            "(the decomposition, closed), split second (planners.split)",
+            params={
+                "backend": backend,
+                "time_limit_s": budget,
+                "seed": seed,
+                "decompose": settings.as_dict(),
+            },
+            loop_subproblems=loops,
+        )
+        solver_s = float(sum(lp.get("solver_s", 0.0) for lp in loops))
+        if tour:
+            return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
+
+        def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
+            return QuboPlanner.plan(self, fld, **kwargs)
+
+        left = max(0.05, budget - watch.wall_s)
+        result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=left)
+        fallback = {**result.info, "sweep": info.get("sweep"), "method": "open path, split"}
+        return dataclasses.replace(result, wall_time_s=watch.wall_s, info=fallback)
 
     def _plan_turns(
         self,

@@ -59,9 +59,12 @@ def test_qubo_plans_small_missions_natively() -> None:
     assert optimum - 1e-9 <= score.mission_time_s <= 1.05 * optimum
 
 
-def test_qubo_splits_its_open_path_above_the_mission_model() -> None:
-    field = _tank_field(5, 5, 3.0)
+def test_qubo_sweeps_sectors_above_the_mission_model() -> None:
+    field = _tank_field(6, 6, 3.0)
     assert field.n_targets > MISSION_MAX_TARGETS
-    result = planners.make("qubo", backend="local").plan(field, seed=1, time_limit_s=1.0)
-    assert score_tour(field, result.tour).valid
-    assert "split" in result.info["limits"] and result.wall_time_s <= 1.1
+    result = planners.make("qubo", backend="local").plan(field, seed=1, time_limit_s=2.0)
+    score = score_tour(field, result.tour)
+    assert score.valid, score.problems
+    assert result.info["limits"].startswith("cluster first") and result.wall_time_s <= 2.2
+    assert result.info["sweep"][0]["sorties"] == 3  # the fewest the tank allows
+    assert score.sorties >= 3

@@ -270,8 +270,12 @@ def _euclid_pair(cent: NDArray[np.float64], speed: float) -> Any:
     return pair
 
 
-def _construct(run: _Run) -> IntArray:
-    """Stage 1: the tour (target positions) from the block QUBOs."""
+def _construct(run: _Run, closed: bool = False) -> IntArray:
+    """Stage 1: the tour (target positions) from the block QUBOs.
+
+    ``closed``: the tour is a loop back to the start (a sortie): the top-level path ends next
+    to the start's group, and every level's last group leaves by its child nearest the start's.
+    """
     field = run.field
     s = run.settings
     start = int(field.target_position[field.start])
@@ -295,7 +299,10 @@ def _construct(run: _Run) -> IntArray:
     others = np.asarray([g for g in range(n_top) if g != start_at[top]], dtype=np.int64)
     seq = np.asarray([start_at[top]], dtype=np.int64)
     if others.size:
-        subs = [SubPath(others, head=start_at[top], current=_sweep_order(cents[top][others]))]
+        tail = start_at[top] if closed else -1
+        subs = [
+            SubPath(others, head=start_at[top], tail=tail, current=_sweep_order(cents[top][others]))
+        ]
         res = run.call(f"blocks-L{top}", subs, pair_of[top], share * weights[top] / sum(weights))
         order = res.orders[0]
         if order is None:
@@ -310,7 +317,9 @@ def _construct(run: _Run) -> IntArray:
         if j == 0 and s.parity:
             cells = np.asarray(field.targets, dtype=np.int64)
             colour = (cells // field.cols + cells % field.cols) % 2
-        entries, exits = _entries_exits(seq, members, cent, start_at[j], colour)
+        entries, exits = _entries_exits(
+            seq, members, cent, start_at[j], colour, home=start_at[j] if closed else -1
+        )
         subs = []
         for i, g in enumerate(seq.tolist()):
             inner = np.asarray(
@@ -354,8 +363,11 @@ def _entries_exits(
     cent: NDArray[np.float64],
     first_entry: int,
     colour: IntArray | None = None,
+    home: int = -1,
 ) -> tuple[list[int], list[int]]:
     """Entry and exit child of every group in ``seq`` (exit -1 for the last group).
+
+    With ``home`` (a closed tour) the last group leaves by its child nearest ``home``.
 
     With ``colour`` (the chessboard colour of each cell, at the cell level) an exit of the
     wrong parity costs one extra cell width: on a grid a path through every cell of a tile
@@ -368,7 +380,12 @@ def _entries_exits(
     for i in range(len(seq)):
         here = members[int(seq[i])]
         if i == len(seq) - 1:
-            exits.append(-1)
+            if home >= 0 and here.size > 1:
+                cand = here[here != entries[i]]
+                d_home = np.hypot(*(cent[cand] - cent[home]).T)
+                exits.append(int(cand[int(np.argmin(d_home))]))
+            else:
+                exits.append(-1)
             break
         nxt = members[int(seq[i + 1])]
         cand = here[here != entries[i]] if here.size > 1 else here
@@ -395,8 +412,14 @@ def _cell_width(cent: NDArray[np.float64]) -> float:
     return float(diffs.min()) if diffs.size else 1.0
 
 
-def _windows(run: _Run, tour: IntArray) -> tuple[IntArray, list[dict[str, Any]]]:
-    """Stage 2: window rounds until the budget is spent; only improvements are kept."""
+def _windows(
+    run: _Run, tour: IntArray, frozen: NDArray[np.bool_] | None = None
+) -> tuple[IntArray, list[dict[str, Any]]]:
+    """Stage 2: window rounds until the budget is spent; only improvements are kept.
+
+    ``frozen`` marks tour positions no window may move; only the last (a closed tour's
+    return to the start) is supported, and stays the tail of the window before it.
+    """
     s = run.settings
     n = tour.size
     tour = tour.copy()
@@ -413,10 +436,12 @@ def _windows(run: _Run, tour: IntArray) -> tuple[IntArray, list[dict[str, Any]]]
         r0 = time.perf_counter()
         stride = k + 1
         subs = []
+        starts = []
         for p in range(1 + shift % stride, n, stride):
             items = tour[p : p + k]
-            if items.size < 2:
+            if items.size < 2 or (frozen is not None and frozen[p : p + k].any()):
                 continue
+            starts.append(p)
             subs.append(
                 SubPath(
                     items.copy(),
@@ -427,14 +452,25 @@ def _windows(run: _Run, tour: IntArray) -> tuple[IntArray, list[dict[str, Any]]]
                     current=np.arange(items.size),
                 )
             )
-        starts = [p for p in range(1 + shift % stride, n, stride) if tour[p : p + k].size >= 2]
         limit = min(s.round_s, max(0.03, left / 12))
         if s.pair_segment and run.turn is None and len(rounds) % 2 == 1:
             from planners.decompose.pairs import pair_round
 
-            tour, record = pair_round(run, tour, s.pair_segment, limit)
+            if frozen is None:
+                tour, record = pair_round(run, tour, s.pair_segment, limit)
+            else:
+                # a closed tour (only its last position, the return, frozen): the pair round
+                # works on the open part, which holds every target once
+                head, record = pair_round(run, tour[:-1], s.pair_segment, limit)
+                tour = np.append(head, tour[-1])
             last_round_s = time.perf_counter() - r0
             rounds.append({**record, "round_s": last_round_s})
+            continue
+        if not subs:
+            shift += k // 3 + 1
+            idle += 1
+            if idle > 3 * stride:
+                break
             continue
         res = run.call(f"windows-k{k}", subs, run.cost.pairs, limit)
         gained = 0.0
@@ -478,35 +514,49 @@ def decompose(
     seed: int = 0,
     turn: TurnCost | None = None,
     settings: DecomposeSettings | None = None,
+    closed: bool = False,
 ) -> tuple[tuple[int, ...], dict[str, Any]]:
     """Plan a tour of ``field`` by the decomposition; returns (tour of cells, info).
 
-    ``time_limit_s`` is the wall-clock budget of the whole call.
+    ``time_limit_s`` is the wall-clock budget of the whole call. ``closed``: plan a loop that
+    flies back to the start (a sortie); the tour returned leaves the return out, and its costs
+    in ``info`` include it.
     """
     s = settings or DecomposeSettings()
     if s.polish not in (None, "2opt"):
         raise ValueError(f"polish must be None or '2opt', got {s.polish!r}")
     run = _Run(field, solver, float(time_limit_s), int(seed), turn, s)
     t_c = time.perf_counter()
-    tour = _construct(run)
+    tour = _construct(run, closed)
+    frozen = None
+    if closed and tour.size > 1:
+        # the return is the tour's last position, frozen: the windows next to it optimise the
+        # leg home as a tail
+        tour = np.append(tour, tour[0])
+        frozen = np.zeros(tour.size, dtype=bool)
+        frozen[-1] = True
     construct_s = time.perf_counter() - t_c
     built = run.cost.path(tour)
-    tour, rounds = _windows(run, tour)
+    tour, rounds = _windows(run, tour, frozen)
     polish_gain = 0.0
-    if s.polish == "2opt":
+    if s.polish == "2opt" and not closed:
         from planners.decompose.polish import two_opt
 
         before = run.cost.path(tour)
         tour = two_opt(run.cost, tour, run.deadline)
         polish_gain = before - run.cost.path(tour)
     wall = time.perf_counter() - run.t0
+    final_cost = run.cost.path(tour)
+    if frozen is not None:
+        tour = tour[:-1]
     cells = tuple(int(c) for c in np.asarray(field.targets)[tour])
     info = {
         "solver": solver.name,
         "subproblems": run.stats.as_dict(wall),
         "construct_s": construct_s,
         "construct_cost_s": built,
-        "final_cost_s": run.cost.path(tour),
+        "final_cost_s": final_cost,
+        "closed": closed,
         "window_rounds": len(rounds),
         "window_improved": int(sum(r["improved"] for r in rounds)),
         "window_gain_s": float(sum(r["gain_s"] for r in rounds)),

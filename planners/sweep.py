@@ -1,0 +1,150 @@
+"""Missions at scale: cluster first (sweep sectors), route each sector as a loop, split last.
+
+Route first, split second cuts one open path into sorties; every cut pays a leg home from
+wherever the path happens to be and a leg out to wherever it goes on, and the path was never
+shaped for that. Measured on the missions suite (20x20 / 24x24, 2026-12-19): the optimal open
+path of the 24x24 anchor split is +7.2% over PyVRP, while sectors swept around the station, each
+flown as a loop (LKH cycles), split is +0.00% (and an open path per sector +5%: the loop is what
+matters).
+
+Here, for ``K`` sorties:
+
+1. sectors: the targets sorted by their bearing from the station (starting after the widest
+   empty bearing, so a corner or edge station sweeps its field once), cut into ``K``
+   consecutive runs of equal dose;
+2. loops: each sector planned by ``plan_loop(sector_field, budget_s)`` as a loop from the
+   station back to it (the QUBO planner gives its decomposition with ``closed=True``, every
+   step a QUBO); ``sector_field`` is the same field with the other targets made free cells
+   (legs, no-fly zones and the station unchanged) and no limits;
+3. the loops joined station to station in sweep order, and that visiting order split by
+   :func:`planners.split` (exact under tank, battery and motion model), which may move a cut.
+
+``K`` is the fewest sorties the tank and battery allow, then one more while the budget lasts;
+the best valid mission is kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from agri_gym import Field, score_tour
+from agri_gym.field import CellKind
+from agri_gym.mission import LIMIT_RTOL
+
+__all__ = ["fewest_sorties", "sector_field", "sweep_mission", "sweep_sectors"]
+
+#: ``plan_loop(field, budget_s) -> cells`` (start first, every target once, the return implied).
+LoopPlanner = Callable[[Field, float], Sequence[int]]
+
+
+def fewest_sorties(field: Field) -> int:
+    """The fewest sorties the tank (total dose) and the battery (the flight bound) allow."""
+    from agri_gym.tour import lower_bound_s
+
+    drone = field.drone
+    sorties = 1
+    if drone.tank_l is not None:
+        total = float(field.target_dose_l.sum())
+        sorties = max(sorties, math.ceil(total / (drone.tank_l * (1 + LIMIT_RTOL)) - 1e-12))
+    if drone.battery_s is not None:
+        bound = lower_bound_s(field)
+        sorties = max(sorties, math.ceil(bound / (drone.battery_s * (1 + LIMIT_RTOL)) - 1e-12))
+    return sorties
+
+
+def sweep_sectors(field: Field, sorties: int) -> list[np.ndarray]:
+    """``sorties`` sectors of target positions (the start's excluded), each of equal dose."""
+    if sorties < 1:
+        raise ValueError(f"sorties must be >= 1, got {sorties}")
+    start = int(field.target_position[field.start])
+    others = np.array([k for k in range(field.n_targets) if k != start], dtype=np.int64)
+    if others.size == 0:
+        return [others]
+    centres = np.array([field.centre_m(int(c)) for c in field.targets[others]], dtype=float)
+    rel = centres - np.asarray(field.centre_m(field.start), dtype=float)
+    bearing = np.arctan2(rel[:, 1], rel[:, 0])
+    order = np.lexsort((np.hypot(rel[:, 0], rel[:, 1]), bearing))
+    sorted_b = bearing[order]
+    gaps = np.diff(np.concatenate([sorted_b, [sorted_b[0] + 2 * np.pi]]))
+    first = (int(np.argmax(gaps)) + 1) % order.size
+    seq = others[np.roll(order, -first)]
+    dose = np.cumsum(field.target_dose_l[seq])
+    cuts = np.searchsorted(dose, dose[-1] * np.arange(1, sorties) / sorties)
+    return [s for s in np.split(seq, cuts) if s.size]
+
+
+def sector_field(field: Field, positions: np.ndarray) -> Field:
+    """``field`` with only the targets at ``positions`` (and the start) left to spray.
+
+    The other targets become free cells, so every leg (and every detour around no-fly cells)
+    is the same as on ``field``; the drone keeps its motion model and loses its limits.
+    """
+    keep = np.zeros(field.n_cells, dtype=bool)
+    keep[field.targets[np.asarray(positions, dtype=np.int64)]] = True
+    keep[field.start] = True
+    kinds = tuple(
+        CellKind.FREE if (k is CellKind.TARGET and not keep[i]) else k
+        for i, k in enumerate(field.kinds)
+    )
+    drone = dataclasses.replace(field.drone, tank_l=None, battery_s=None)
+    return dataclasses.replace(field, kinds=kinds, drone=drone)
+
+
+def sweep_mission(
+    field: Field, plan_loop: LoopPlanner, *, deadline: float
+) -> tuple[tuple[int, ...], dict[str, Any]]:
+    """The best mission of the sweep for ``K`` = the fewest sorties, then more while time lasts.
+
+    ``deadline`` is a ``time.perf_counter()`` value for the whole call. Returns the flat tour
+    (empty if nothing valid came out) and ``info``.
+    """
+    from planners.split import split
+
+    fewest = fewest_sorties(field)
+    tried: list[dict[str, Any]] = []
+    best: tuple[float, tuple[int, ...]] | None = None
+    # the fewest sorties first with most of the budget: on the suite it was always the best
+    shares = (0.7, 1.0)
+    for i, sorties in enumerate((fewest, fewest + 1)):
+        t0 = time.perf_counter()
+        left = deadline - t0
+        if left <= 0.05 or sorties > field.n_targets - 1:
+            break
+        budget = left * shares[i]
+        sectors = sweep_sectors(field, sorties)
+        total = sum(s.size for s in sectors)
+        order = [field.start]
+        for sec in sectors:
+            sub = sector_field(field, sec)
+            share = budget * sec.size / max(total, 1) - 0.01
+            loop = plan_loop(sub, max(0.02, share))
+            order.extend(int(c) for c in loop if c != field.start)
+        entry: dict[str, Any] = {"sorties": sorties, "sectors": [int(s.size) for s in sectors]}
+        try:
+            tour = split(field, order)
+        except ValueError as exc:
+            entry["error"] = str(exc)
+            tried.append(entry)
+            continue
+        score = score_tour(field, tour)
+        entry.update(
+            valid=score.valid,
+            mission_time_s=score.mission_time_s,
+            split_sorties=score.sorties,
+            time_s=time.perf_counter() - t0,
+        )
+        tried.append(entry)
+        if score.valid and (best is None or score.mission_time_s < best[0]):
+            best = (score.mission_time_s, tour)
+    info: dict[str, Any] = {"sweep": tried}
+    if best is None:
+        info["feasible"] = False
+        return (), info
+    info.update(feasible=True, mission_time_s=best[0])
+    return best[1], info
