@@ -367,6 +367,10 @@ def test_time_limit_keeps_labels_and_changes_keys() -> None:
     assert [s.label for s in limited] == ["greedy", "lkh"]
     assert all(s.time_limit_s == 2.5 and "time limit 2.5 s" in s.note for s in limited)
     assert bench.with_time_limit(specs, None) == specs
+    # under a common time limit the paper's settings are no longer the paper's
+    qubo = bench.resolve_specs(["qubo"])
+    assert qubo[0].setting == "paper"
+    assert bench.with_time_limit(qubo, 30.0)[0].setting == "custom"
     inst = _instances()[0]
     keys = {bench.Task(s, inst, 0).key for s in [*specs, *limited]}
     assert len(keys) == 4

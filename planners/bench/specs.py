@@ -255,13 +255,18 @@ def with_time_limit(specs: Sequence[PlannerSpec], seconds: float | None) -> list
     """The specs with ``plan(time_limit_s=seconds)`` (``--time-limit``); None leaves them.
 
     The label stays (a figure's line is still "lkh"); the limit is in the row's config, so a
-    rerun with another limit is another row, and the note says it.
+    rerun with another limit is another row, and the note says it. A ``paper`` setting becomes
+    ``custom``: the paper's settings include its budgets (L = 100 ms, 1000 reads, 1000
+    generations), which a common time limit replaces.
     """
     if seconds is None:
         return list(specs)
     return [
         dataclasses.replace(
-            s, time_limit_s=float(seconds), note=f"{s.note}; time limit {seconds:g} s".lstrip("; ")
+            s,
+            time_limit_s=float(seconds),
+            setting="custom" if s.setting == "paper" else s.setting,
+            note=f"{s.note}; time limit {seconds:g} s".lstrip("; "),
         )
         for s in specs
     ]
