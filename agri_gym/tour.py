@@ -27,6 +27,7 @@ from agri_gym.field import CellKind, Field
 __all__ = [
     "TourScore",
     "as_tour",
+    "fewest_sorties",
     "leg_time_s",
     "lower_bound_s",
     "mission_lower_bound_s",
@@ -342,19 +343,14 @@ def lower_bound_s(field: Field) -> float:
     return cached
 
 
-def mission_lower_bound_s(field: Field) -> float:
-    """A lower bound on any valid tour's ``mission_time_s``: flight plus the fewest refills.
+def fewest_sorties(field: Field) -> int:
+    """The fewest sorties any valid mission has: the tank's (total dose) and the battery's.
 
-    The sorties' paths together connect every target, so their flight is at least
-    :func:`lower_bound_s` (the runs argument holds sortie by sortie as well). A mission needs at
-    least ``k = max(ceil(total dose / tank), ceil(flight bound / battery))`` sorties, so
-    ``k - 1`` turnarounds. Equal to :func:`lower_bound_s` when nothing is limited.
+    ``k = max(ceil(total dose / tank), ceil(flight bound / battery))`` with the limits'
+    tolerance; 1 when nothing is limited.
     """
     field = _check_field(field)
-    bound = lower_bound_s(field)
     drone = field.drone
-    if not drone.limited:
-        return bound
     from agri_gym.mission import LIMIT_RTOL
 
     sorties = 1
@@ -362,8 +358,21 @@ def mission_lower_bound_s(field: Field) -> float:
         total = float(field.target_dose_l.sum())
         sorties = max(sorties, math.ceil(total / (drone.tank_l * (1 + LIMIT_RTOL)) - 1e-12))
     if drone.battery_s is not None:
+        bound = lower_bound_s(field)
         sorties = max(sorties, math.ceil(bound / (drone.battery_s * (1 + LIMIT_RTOL)) - 1e-12))
-    return bound + (sorties - 1) * drone.turnaround_s
+    return sorties
+
+
+def mission_lower_bound_s(field: Field) -> float:
+    """A lower bound on any valid tour's ``mission_time_s``: flight plus the fewest refills.
+
+    The sorties' paths together connect every target, so their flight is at least
+    :func:`lower_bound_s` (the runs argument holds sortie by sortie as well), and a mission
+    has at least :func:`fewest_sorties` sorties, so that many turnarounds less one. Equal to
+    :func:`lower_bound_s` when nothing is limited.
+    """
+    field = _check_field(field)
+    return lower_bound_s(field) + (fewest_sorties(field) - 1) * field.drone.turnaround_s
 
 
 def _runs_bound_s(field: Field) -> float:

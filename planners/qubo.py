@@ -747,18 +747,12 @@ class QuboPlanner:
         planner's client); the open path split (route first, split second) only if the sweep
         gives nothing valid.
         """
-        from planners.decompose import AmplifySolver, EngineSolver, decompose, default_budget_s
+        from planners.decompose import decompose, default_budget_s
         from planners.limits import route_first_split_second
         from planners.sweep import sweep_mission
 
         budget = check_time_limit(time_limit_s, None) or default_budget_s(field.n_targets)
-        if backend == "local":
-            from planners.engine import warmup
-
-            warmup("dense")
-            solver: Any = EngineSolver(num_replicas=self.num_replicas, device=self.device)
-        else:
-            solver = AmplifySolver(lambda lim, sd: self._client(backend, lim, sd))
+        solver = self._decompose_solver(backend)
         settings = self._decompose_settings()
         loops: list[dict[str, Any]] = []
 
@@ -1011,16 +1005,10 @@ class QuboPlanner:
         backend: str,
         watch: Stopwatch,
     ) -> PlanResult:
-        from planners.decompose import AmplifySolver, EngineSolver, decompose, default_budget_s
+        from planners.decompose import decompose, default_budget_s
 
         budget = check_time_limit(time_limit_s, None) or default_budget_s(field.n_targets)
-        if backend == "local":
-            from planners.engine import warmup
-
-            warmup("dense")  # kernel loading counts against the budget, before it is split
-            solver: Any = EngineSolver(num_replicas=self.num_replicas, device=self.device)
-        else:
-            solver = AmplifySolver(lambda lim, sd: self._client(backend, lim, sd))
+        solver = self._decompose_solver(backend)
         settings = self._decompose_settings()
         # The budget is the whole call's; what was spent before the decomposition started is
         # taken off it, and 5% stays back for a round that a loaded machine stretches (1.23 s
@@ -1046,6 +1034,17 @@ class QuboPlanner:
         )
         solver_s = float(info["subproblems"]["solver_s"])
         return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
+
+    def _decompose_solver(self, backend: str) -> Any:
+        """The decomposition's sub-QUBO solver: the local engine (warmed up) or this client."""
+        from planners.decompose import AmplifySolver, EngineSolver
+
+        if backend == "local":
+            from planners.engine import warmup
+
+            warmup("dense")  # kernel loading counts against the budget, before it is split
+            return EngineSolver(num_replicas=self.num_replicas, device=self.device)
+        return AmplifySolver(lambda lim, sd: self._client(backend, lim, sd))
 
     def _decompose_settings(self) -> Any:
         from planners.decompose import make_settings

@@ -40,6 +40,7 @@ import numpy as np
 
 from agri_gym import Field, score_tour, travel_time_matrix
 from agri_gym.mission import LIMIT_RTOL
+from agri_gym.tour import fewest_sorties
 
 __all__ = ["DOSE_UNITS", "MISSION_MAX_TARGETS", "MissionModel", "build_mission_model", "solve"]
 
@@ -88,20 +89,6 @@ class MissionModel:
                 tour += [*cells, field.start]
                 order += cells
         return tuple(tour), tuple(order)
-
-
-def _fewest_sorties(field: Field) -> int:
-    drone = field.drone
-    sorties = 1
-    if drone.tank_l is not None:
-        total = float(field.target_dose_l.sum())
-        sorties = max(sorties, math.ceil(total / (drone.tank_l * (1 + LIMIT_RTOL)) - 1e-12))
-    if drone.battery_s is not None:
-        from agri_gym.tour import lower_bound_s
-
-        bound = lower_bound_s(field)
-        sorties = max(sorties, math.ceil(bound / (drone.battery_s * (1 + LIMIT_RTOL)) - 1e-12))
-    return sorties
 
 
 def _slots(field: Field, sorties: int, m: int) -> int:
@@ -179,7 +166,7 @@ def solve(field: Field, client_for: Any, deadline: float) -> tuple[tuple[int, ..
     from planners.split import split
 
     m = field.n_targets - 1
-    fewest = _fewest_sorties(field)
+    fewest = fewest_sorties(field)
     tried: list[dict[str, Any]] = []
     best: tuple[float, tuple[int, ...], str] | None = None
     counts = [k for k in (fewest, fewest + 1) if k <= m] or [1]

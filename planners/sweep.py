@@ -26,7 +26,6 @@ the best valid mission is kept.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -35,27 +34,12 @@ import numpy as np
 
 from agri_gym import Field, score_tour
 from agri_gym.field import CellKind
-from agri_gym.mission import LIMIT_RTOL
+from agri_gym.tour import fewest_sorties
 
-__all__ = ["fewest_sorties", "sector_field", "sweep_mission", "sweep_sectors"]
+__all__ = ["sector_field", "sweep_mission", "sweep_sectors"]
 
 #: ``plan_loop(field, budget_s) -> cells`` (start first, every target once, the return implied).
 LoopPlanner = Callable[[Field, float], Sequence[int]]
-
-
-def fewest_sorties(field: Field) -> int:
-    """The fewest sorties the tank (total dose) and the battery (the flight bound) allow."""
-    from agri_gym.tour import lower_bound_s
-
-    drone = field.drone
-    sorties = 1
-    if drone.tank_l is not None:
-        total = float(field.target_dose_l.sum())
-        sorties = max(sorties, math.ceil(total / (drone.tank_l * (1 + LIMIT_RTOL)) - 1e-12))
-    if drone.battery_s is not None:
-        bound = lower_bound_s(field)
-        sorties = max(sorties, math.ceil(bound / (drone.battery_s * (1 + LIMIT_RTOL)) - 1e-12))
-    return sorties
 
 
 def sweep_sectors(field: Field, sorties: int) -> list[np.ndarray]:

@@ -9,8 +9,9 @@ from hypothesis import strategies as st
 
 from agri_gym import DroneSpec, Field
 from agri_gym.generators import realistic_field
+from agri_gym.tour import fewest_sorties
 from planners.decompose import EngineSolver, decompose
-from planners.sweep import fewest_sorties, sector_field, sweep_sectors
+from planners.sweep import sector_field, sweep_sectors
 
 
 def _field(seed: int, side: int) -> Field:
