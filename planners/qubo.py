@@ -747,49 +747,14 @@ class QuboPlanner:
         planner's client); the open path split (route first, split second) only if the sweep
         gives nothing valid.
         """
-        from planners.decompose import decompose, default_budget_s
+        from planners.decompose import default_budget_s
         from planners.limits import route_first_split_second
-        from planners.sweep import sweep_mission
+        from planners.sweep import DecompositionLoops, sweep_mission
 
         budget = check_time_limit(time_limit_s, None) or default_budget_s(field.n_targets)
         solver = self._decompose_solver(backend)
         settings = self._decompose_settings()
-        loops: list[dict[str, Any]] = []
-
-        # The window rounds of a loop stall long before the budget ends (a 30 s budget gave
-        # the same missions as 21 s), so each loop is planned from several tilings and the
-        # cheapest kept: 0.5-1.5% shorter loops on the suite's sectors.
-        variants = [
-            settings,
-            dataclasses.replace(settings, tile=max(2, settings.tile - 1)),
-            dataclasses.replace(settings, tile=settings.tile + 1),
-            dataclasses.replace(settings, window=min(settings.max_window, settings.window + 4)),
-        ]
-
-        def plan_loop(sub: Field, limit_s: float) -> Sequence[int]:
-            best: tuple[float, tuple[int, ...]] | None = None
-            t_end = time.perf_counter() + limit_s
-            for i, variant in enumerate(variants):
-                left = t_end - time.perf_counter()
-                if left <= 0.01:
-                    break
-                variant = dataclasses.replace(
-                    variant, block_size=max(variant.block_size, variant.tile**2)
-                )
-                cells, loop_info = decompose(
-                    sub,
-                    solver,
-                    time_limit_s=left / (len(variants) - i),
-                    seed=0 if seed is None else seed,
-                    settings=variant,
-                    closed=True,
-                )
-                loops.append({**loop_info["subproblems"], "tile": variant.tile})
-                cost = float(loop_info["final_cost_s"])
-                if best is None or cost < best[0]:
-                    best = (cost, cells)
-            return best[1] if best is not None else ()
-
+        plan_loop = DecompositionLoops(solver, settings, 0 if seed is None else seed)
         deadline = watch.started + 0.95 * budget
         with watch.solver():
             tour, info = sweep_mission(field, plan_loop, deadline=deadline)
@@ -803,9 +768,9 @@ class QuboPlanner:
                 "seed": seed,
                 "decompose": settings.as_dict(),
             },
-            loop_subproblems=loops,
+            loop_subproblems=plan_loop.records,
         )
-        solver_s = float(sum(lp.get("solver_s", 0.0) for lp in loops))
+        solver_s = plan_loop.solver_s
         if tour:
             return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
 

@@ -199,6 +199,10 @@ class _Deadline:
         return self.expired
 
 
+#: Missions of more targets than this go to the sweep (:mod:`planners.sweep`), as in ``qubo``.
+SWEEP_MIN_TARGETS = 16
+
+
 class SAPlanner:
     """Simulated annealing (or Tabu) on the exported penalty QUBO.
 
@@ -219,6 +223,8 @@ class SAPlanner:
     """
 
     name = "sa"
+    #: Missions: the sweep with SA loops above :data:`SWEEP_MIN_TARGETS`, split below.
+    handles_limits = True
 
     def __init__(
         self,
@@ -276,7 +282,9 @@ class SAPlanner:
         tour, info = decompose(
             field,
             solver,
-            time_limit_s=max(1e-3, budget - watch.wall_s),
+            # 5% stays back, as in qubo's decomposition: a round that a loaded machine
+            # stretches (1.108 s for a 1 s budget at 20x20 was measured without it)
+            time_limit_s=max(1e-3, 0.95 * budget - watch.wall_s),
             seed=0 if seed is None else seed,
             settings=settings,
         )
@@ -296,6 +304,53 @@ class SAPlanner:
         solver_s = float(info["subproblems"]["solver_s"])
         return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
 
+    def _plan_mission(
+        self, field: Field, seed: int | None, time_limit_s: float | None
+    ) -> PlanResult:
+        """A mission of sorties: the sweep with dwave SA loops above 16 targets, split below.
+
+        The same rooms as ``qubo``'s (:mod:`planners.sweep`, the decomposition with
+        ``closed=True``), with SA as the sub-QUBO solver, so the two are compared on the same
+        sub-problems; small fields plan the open path and split it.
+        """
+        from planners.decompose import DwaveSASolver, default_budget_s, make_settings
+        from planners.limits import route_first_split_second
+        from planners.sweep import DecompositionLoops, sweep_mission
+
+        def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
+            return SAPlanner.plan(self, fld, **kwargs)
+
+        if field.n_targets <= SWEEP_MIN_TARGETS:
+            result = route_first_split_second(
+                plan_open, field, seed=seed, time_limit_s=time_limit_s
+            )
+            return dataclasses.replace(result, info={**result.info, "method": "open path, split"})
+        watch = Stopwatch()
+        seed = check_seed(seed) if seed is not None else self.seed
+        budget = check_time_limit(time_limit_s, self.time_limit_s) or default_budget_s(
+            field.n_targets
+        )
+        import dwave.samplers  # noqa: F401  (its first import, ~1.5 s, before the split)
+
+        settings = make_settings({**SA_DECOMPOSE, **self.decompose})
+        solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
+        plan_loop = DecompositionLoops(solver, settings, 0 if seed is None else seed)
+        with watch.solver():
+            tour, info = sweep_mission(field, plan_loop, deadline=watch.started + 0.95 * budget)
+        info.update(
+            method="sweep sectors, each a loop by the decomposition with dwave SA, then split",
+            limits="cluster first (sweep sectors of equal dose), route each sector as a loop "
+            "(the decomposition, closed, dwave SA sub-QUBOs), split second (planners.split)",
+            params={"sampler": "sa", "time_limit_s": budget, "seed": seed},
+            loop_subproblems=plan_loop.records,
+        )
+        if tour:
+            return PlanResult(tour, watch.wall_s, plan_loop.solver_s, self.name, info)
+        left = max(0.05, budget - watch.wall_s)
+        result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=left)
+        fallback = {**result.info, "sweep": info.get("sweep"), "method": "open path, split"}
+        return dataclasses.replace(result, wall_time_s=watch.wall_s, info=fallback)
+
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:
@@ -304,6 +359,8 @@ class SAPlanner:
         ``info["objective"]`` says what was sampled: the distance QUBO, under either motion
         model (dwave-samplers takes quadratic models; the stop-and-turn terms are not given).
         """
+        if isinstance(field, Field) and field.drone.limited:
+            return self._plan_mission(field, seed, time_limit_s)
         result = self._plan(field, seed=seed, time_limit_s=time_limit_s)
         objective = "distance/speed proxy (travel_time_matrix QUBO)"
         if isinstance(field, Field) and field.drone.motion == "stop-and-turn":
