@@ -315,7 +315,7 @@ class SAPlanner:
         """
         from planners.decompose import DwaveSASolver, default_budget_s, make_settings
         from planners.limits import route_first_split_second
-        from planners.sweep import DecompositionLoops, sweep_mission
+        from planners.sweep import DecompositionLoops, plan_by_sweep
 
         def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
             return SAPlanner.plan(self, fld, **kwargs)
@@ -335,21 +335,22 @@ class SAPlanner:
         settings = make_settings({**SA_DECOMPOSE, **self.decompose})
         solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
         plan_loop = DecompositionLoops(solver, settings, 0 if seed is None else seed)
-        with watch.solver():
-            tour, info = sweep_mission(field, plan_loop, deadline=watch.started + 0.95 * budget)
-        info.update(
-            method="sweep sectors, each a loop by the decomposition with dwave SA, then split",
-            limits="cluster first (sweep sectors of equal dose), route each sector as a loop "
+        info = {
+            "method": "sweep sectors, each a loop by the decomposition with dwave SA, then split",
+            "limits": "cluster first (sweep sectors of equal dose), route each sector as a loop "
             "(the decomposition, closed, dwave SA sub-QUBOs), split second (planners.split)",
-            params={"sampler": "sa", "time_limit_s": budget, "seed": seed},
-            loop_subproblems=plan_loop.records,
+            "params": {"sampler": "sa", "time_limit_s": budget, "seed": seed},
+        }
+        return plan_by_sweep(
+            field,
+            plan_loop,
+            plan_open,
+            name=self.name,
+            seed=seed,
+            budget_s=budget,
+            watch=watch,
+            info=info,
         )
-        if tour:
-            return PlanResult(tour, watch.wall_s, plan_loop.solver_s, self.name, info)
-        left = max(0.05, budget - watch.wall_s)
-        result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=left)
-        fallback = {**result.info, "sweep": info.get("sweep"), "method": "open path, split"}
-        return dataclasses.replace(result, wall_time_s=watch.wall_s, info=fallback)
 
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None

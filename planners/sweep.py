@@ -35,8 +35,15 @@ import numpy as np
 from agri_gym import Field, score_tour
 from agri_gym.field import CellKind
 from agri_gym.tour import fewest_sorties
+from planners.base import PlanResult, Stopwatch
 
-__all__ = ["DecompositionLoops", "sector_field", "sweep_mission", "sweep_sectors"]
+__all__ = [
+    "DecompositionLoops",
+    "plan_by_sweep",
+    "sector_field",
+    "sweep_mission",
+    "sweep_sectors",
+]
 
 #: ``plan_loop(field, budget_s) -> cells`` (start first, every target once, the return implied).
 LoopPlanner = Callable[[Field, float], Sequence[int]]
@@ -186,3 +193,34 @@ class DecompositionLoops:
             if best is None or cost < best[0]:
                 best = (cost, cells)
         return best[1] if best is not None else ()
+
+
+def plan_by_sweep(
+    field: Field,
+    plan_loop: DecompositionLoops,
+    plan_open: Callable[..., PlanResult],
+    *,
+    name: str,
+    seed: int | None,
+    budget_s: float,
+    watch: Stopwatch,
+    info: dict[str, Any],
+) -> PlanResult:
+    """A planner's mission by :func:`sweep_mission`, its own open path split if that fails.
+
+    ``watch`` started with the ``plan()`` call; the sweep ends at 95% of ``budget_s`` from
+    then. ``info`` (what the planner says of itself) is added to the sweep's. When the sweep
+    gives nothing valid, ``plan_open`` (the planner on an unlimited field) routes first and
+    :func:`planners.split` splits second within what is left.
+    """
+    from planners.limits import route_first_split_second
+
+    with watch.solver():
+        tour, sweep_info = sweep_mission(field, plan_loop, deadline=watch.started + 0.95 * budget_s)
+    sweep_info.update(info, loop_subproblems=plan_loop.records)
+    if tour:
+        return PlanResult(tour, watch.wall_s, plan_loop.solver_s, name, sweep_info)
+    left = max(0.05, budget_s - watch.wall_s)
+    result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=left)
+    fallback = {**result.info, "sweep": sweep_info.get("sweep"), "method": "open path, split"}
+    return dataclasses.replace(result, wall_time_s=watch.wall_s, info=fallback)

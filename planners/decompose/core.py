@@ -413,12 +413,12 @@ def _cell_width(cent: NDArray[np.float64]) -> float:
 
 
 def _windows(
-    run: _Run, tour: IntArray, frozen: NDArray[np.bool_] | None = None
+    run: _Run, tour: IntArray, closed: bool = False
 ) -> tuple[IntArray, list[dict[str, Any]]]:
     """Stage 2: window rounds until the budget is spent; only improvements are kept.
 
-    ``frozen`` marks tour positions no window may move; only the last (a closed tour's
-    return to the start) is supported, and stays the tail of the window before it.
+    ``closed``: the tour's last position is its return to the start, which no window moves
+    (it stays the tail of the window before it).
     """
     s = run.settings
     n = tour.size
@@ -439,7 +439,7 @@ def _windows(
         starts = []
         for p in range(1 + shift % stride, n, stride):
             items = tour[p : p + k]
-            if items.size < 2 or (frozen is not None and frozen[p : p + k].any()):
+            if items.size < 2 or (closed and p + k >= n):
                 continue
             starts.append(p)
             subs.append(
@@ -456,13 +456,12 @@ def _windows(
         if s.pair_segment and run.turn is None and len(rounds) % 2 == 1:
             from planners.decompose.pairs import pair_round
 
-            if frozen is None:
-                tour, record = pair_round(run, tour, s.pair_segment, limit)
-            else:
-                # a closed tour (only its last position, the return, frozen): the pair round
-                # works on the open part, which holds every target once
+            if closed:
+                # the pair round works on the open part, which holds every target once
                 head, record = pair_round(run, tour[:-1], s.pair_segment, limit)
                 tour = np.append(head, tour[-1])
+            else:
+                tour, record = pair_round(run, tour, s.pair_segment, limit)
             last_round_s = time.perf_counter() - r0
             rounds.append({**record, "round_s": last_round_s})
             continue
@@ -528,16 +527,14 @@ def decompose(
     run = _Run(field, solver, float(time_limit_s), int(seed), turn, s)
     t_c = time.perf_counter()
     tour = _construct(run, closed)
-    frozen = None
-    if closed and tour.size > 1:
-        # the return is the tour's last position, frozen: the windows next to it optimise the
-        # leg home as a tail
+    returns = closed and tour.size > 1
+    if returns:
+        # the return is the tour's last position, never moved: the windows next to it
+        # optimise the leg home as a tail
         tour = np.append(tour, tour[0])
-        frozen = np.zeros(tour.size, dtype=bool)
-        frozen[-1] = True
     construct_s = time.perf_counter() - t_c
     built = run.cost.path(tour)
-    tour, rounds = _windows(run, tour, frozen)
+    tour, rounds = _windows(run, tour, returns)
     polish_gain = 0.0
     if s.polish == "2opt" and not closed:
         from planners.decompose.polish import two_opt
@@ -547,7 +544,7 @@ def decompose(
         polish_gain = before - run.cost.path(tour)
     wall = time.perf_counter() - run.t0
     final_cost = run.cost.path(tour)
-    if frozen is not None:
+    if returns:
         tour = tour[:-1]
     cells = tuple(int(c) for c in np.asarray(field.targets)[tour])
     info = {

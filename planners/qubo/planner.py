@@ -274,39 +274,38 @@ class QuboPlanner:
         gives nothing valid.
         """
         from planners.decompose import default_budget_s
-        from planners.limits import route_first_split_second
-        from planners.sweep import DecompositionLoops, sweep_mission
+        from planners.sweep import DecompositionLoops, plan_by_sweep
 
         budget = check_time_limit(time_limit_s, None) or default_budget_s(field.n_targets)
-        solver = self._decompose_solver(backend)
         settings = self._decompose_settings()
-        plan_loop = DecompositionLoops(solver, settings, 0 if seed is None else seed)
-        deadline = watch.started + 0.95 * budget
-        with watch.solver():
-            tour, info = sweep_mission(field, plan_loop, deadline=deadline)
-        info.update(
-            method="sweep sectors, each a loop by the QUBO decomposition, then planners.split",
-            limits="cluster first (sweep sectors of equal dose), route each sector as a loop "
+        plan_loop = DecompositionLoops(
+            self._decompose_solver(backend), settings, 0 if seed is None else seed
+        )
+
+        def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
+            return QuboPlanner.plan(self, fld, **kwargs)
+
+        info = {
+            "method": "sweep sectors, each a loop by the QUBO decomposition, then planners.split",
+            "limits": "cluster first (sweep sectors of equal dose), route each sector as a loop "
             "(the decomposition, closed), split second (planners.split)",
-            params={
+            "params": {
                 "backend": backend,
                 "time_limit_s": budget,
                 "seed": seed,
                 "decompose": settings.as_dict(),
             },
-            loop_subproblems=plan_loop.records,
+        }
+        return plan_by_sweep(
+            field,
+            plan_loop,
+            plan_open,
+            name=self.name,
+            seed=seed,
+            budget_s=budget,
+            watch=watch,
+            info=info,
         )
-        solver_s = plan_loop.solver_s
-        if tour:
-            return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
-
-        def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
-            return QuboPlanner.plan(self, fld, **kwargs)
-
-        left = max(0.05, budget - watch.wall_s)
-        result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=left)
-        fallback = {**result.info, "sweep": info.get("sweep"), "method": "open path, split"}
-        return dataclasses.replace(result, wall_time_s=watch.wall_s, info=fallback)
 
     def _plan_turns(
         self,
