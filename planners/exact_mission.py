@@ -34,12 +34,13 @@ __all__ = ["optimal_mission"]
 
 
 def _sortie_times(
-    field: Field, deadline: float | None
+    field: Field, others: np.ndarray, deadline: float | None
 ) -> tuple[np.ndarray, Callable[[int], list[int]]] | None:
-    """Per subset of the other targets (bit k = ``others[k]``): the least sortie time."""
-    n = field.n_targets
+    """The least sortie time of every subset of ``others``, and the order that flies it.
+
+    ``others`` are the target positions but the start's; bit ``k`` of a subset is ``others[k]``.
+    """
     start = int(field.target_position[field.start])
-    others = np.array([k for k in range(n) if k != start], dtype=np.int64)
     m = others.size
     if field.drone.motion == "paper":
         from agri_gym.tour import travel_time_matrix
@@ -103,7 +104,7 @@ def optimal_mission(field: Field, deadline: float | None = None) -> tuple[int, .
     m = others.size
     if m == 0:
         return (field.start,)
-    found = _sortie_times(field, deadline)
+    found = _sortie_times(field, others, deadline)
     if found is None:
         return None
     best, order_of = found
