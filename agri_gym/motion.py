@@ -45,6 +45,7 @@ __all__ = [
     "PathTiming",
     "full_run_m",
     "is_detour",
+    "leg_times_s",
     "path_cost_terms",
     "path_timing",
     "rest_to_rest_time_s",
@@ -320,6 +321,32 @@ def tour_time_s(field: Field, cells: Sequence[int] | np.ndarray) -> float:
     """
     points, _ = tour_polyline(field, cells)
     return path_timing(points, field.drone).flight_time_s
+
+
+def leg_times_s(field: Field, a_cells: np.ndarray, b_cells: np.ndarray) -> np.ndarray:
+    """Flight time of each leg ``a -> b`` flown on its own, at rest at both ends (vectorised).
+
+    The cost of a connection between two straight runs when the UAV stops at both of its ends
+    (what :mod:`planners.decompose.swaths` needs): under ``"paper"`` the distance / speed;
+    under ``"stop-and-turn"`` one rest-to-rest run for a straight leg and the runs of its
+    polyline (:func:`tour_time_s`) for a detour. ``a == b`` takes no time.
+    """
+    a = np.asarray(a_cells, dtype=np.int64)
+    b = np.asarray(b_cells, dtype=np.int64)
+    a, b = np.broadcast_arrays(a, b)
+    shape = a.shape
+    a, b = a.ravel(), b.ravel()
+    dist = np.asarray(field.leg_distances_m(a, b), dtype=float)
+    drone = field.drone
+    if drone.motion == "paper":
+        return (dist / drone.speed_mps).reshape(shape)
+    out = rest_to_rest_time_s(dist, drone.speed_mps, drone.accel_mps2, drone.jerk_mps3)
+    w = field.cell_width_m
+    straight = w * np.hypot(a % field.cols - b % field.cols, a // field.cols - b // field.cols)
+    for k in np.flatnonzero(is_detour(dist, straight)).tolist():
+        points, _ = tour_polyline(field, (int(a[k]), int(b[k])), dist[k : k + 1])
+        out[k] = path_timing(points, drone).flight_time_s
+    return np.asarray(out, dtype=float).reshape(shape)
 
 
 # ---------------------------------------------------------------------- local terms for planners

@@ -201,6 +201,10 @@ class _Deadline:
 
 #: Missions of more targets than this go to the sweep (:mod:`planners.sweep`), as in ``qubo``.
 SWEEP_MIN_TARGETS = 16
+#: Under stop-and-turn, fields of more targets than this are planned over swaths.
+SWATH_MIN_TARGETS = 16
+#: SA's swath windows (:class:`planners.decompose.swaths.SwathSettings` fields).
+SA_SWATHS = {"window": 5, "max_window": 6, "window_step": 1}
 
 
 class SAPlanner:
@@ -332,6 +336,15 @@ class SAPlanner:
         )
         import dwave.samplers  # noqa: F401  (its first import, ~1.5 s, before the split)
 
+        if field.drone.motion == "stop-and-turn":
+            # as in qubo: the swath tour split beats the distance loops' sweep ~2x there
+            result = route_first_split_second(
+                plan_open, field, seed=seed, time_limit_s=max(0.05, budget - watch.wall_s)
+            )
+            method = "swath tour (planners.decompose.swaths, dwave SA), then planners.split"
+            return dataclasses.replace(
+                result, wall_time_s=watch.wall_s, info={**result.info, "method": method}
+            )
         settings = make_settings({**SA_DECOMPOSE, **self.decompose})
         solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
         plan_loop = DecompositionLoops(solver, settings, 0 if seed is None else seed)
@@ -362,11 +375,59 @@ class SAPlanner:
         """
         if isinstance(field, Field) and field.drone.limited:
             return self._plan_mission(field, seed, time_limit_s)
+        turns = isinstance(field, Field) and field.drone.motion == "stop-and-turn"
+        if turns and field.n_targets > SWATH_MIN_TARGETS and self.sampler == "sa":
+            return self._plan_swaths(field, seed, time_limit_s)
         result = self._plan(field, seed=seed, time_limit_s=time_limit_s)
         objective = "distance/speed proxy (travel_time_matrix QUBO)"
-        if isinstance(field, Field) and field.drone.motion == "stop-and-turn":
+        if turns:
             objective += " (the field says stop-and-turn; the turn terms are not given to SA)"
         return dataclasses.replace(result, info={**result.info, "objective": objective})
+
+    def _plan_swaths(
+        self, field: Field, seed: int | None, time_limit_s: float | None
+    ) -> PlanResult:
+        """Stop-and-turn: the swath QUBOs of :mod:`planners.decompose.swaths`, sampled by SA.
+
+        The swath model is quadratic, so dwave-samplers gets the whole stop-and-turn objective
+        over swaths. Windows are shorter than the engine's (5 swaths, at most 6: 10-12 items),
+        because single-flip SA on a penalty QUBO rarely returns a feasible permutation of
+        many more items in the time a round gets.
+        """
+        from planners.decompose import DwaveSASolver, default_budget_s
+        from planners.decompose.swaths import SwathSettings, plan_swaths
+
+        watch = Stopwatch()
+        seed = check_seed(seed) if seed is not None else self.seed
+        limit = check_time_limit(time_limit_s, self.time_limit_s)
+        budget = limit if limit is not None else default_budget_s(field.n_targets)
+        import dwave.samplers  # noqa: F401  (its first import, ~1.5 s, before the split)
+
+        solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
+        settings = SwathSettings(**SA_SWATHS)
+        tour, info = plan_swaths(
+            field,
+            solver,
+            time_limit_s=max(1e-3, 0.95 * budget - watch.wall_s),
+            seed=0 if seed is None else seed,
+            settings=settings,
+        )
+        info.update(
+            objective=(
+                "flight time under stop-and-turn over swaths (the swath QUBO is quadratic: "
+                "SA gets it whole; planners.decompose.swaths)"
+            ),
+            feasible=True,
+            repaired=False,
+            params={
+                "sampler": "sa",
+                "num_reads_per_call": solver.num_reads,
+                "time_limit_s": budget,
+                "seed": seed,
+            },
+        )
+        solver_s = float(info["subproblems"]["solver_s"])
+        return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
 
     def _plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None

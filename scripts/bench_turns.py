@@ -30,10 +30,14 @@ def main() -> None:
     parser.add_argument("--qubo-limit", type=float, default=2.0, help="qubo time_limit_s")
     parser.add_argument("--lkh-limit", type=float, default=1.0, help="lkh time_limit_s")
     parser.add_argument("--optimality", action="store_true", help="20 small fields vs exact")
+    parser.add_argument("--planners", default="qubo", help="comma-separated, e.g. qubo,sa")
+    parser.add_argument("--out", default=None, help="append one JSON row per field here")
     args = parser.parse_args()
     if args.optimality:
         optimality(args.qubo_limit)
         return
+
+    import json
 
     import planners
     from agri_gym import score_tour
@@ -41,34 +45,68 @@ def main() -> None:
     from agri_gym.generators import realistic_field
     from planners.serpentine_best import serpentine_best
 
-    qubo = planners.make("qubo", backend="local")
+    planner_names = args.planners.split(",")
+    solvers = {name: planners.make(name) for name in planner_names}
     lkh = planners.make("lkh")
     drone = DroneSpec(motion="stop-and-turn")
-    print(f"qubo time_limit_s={args.qubo_limit}, lkh time_limit_s={args.lkh_limit}")
-    print(
-        f"{'field':>12} {'n':>5} {'qubo s':>9} {'serp s':>9} {'lkh s':>9} {'gain %':>7}  objective"
-    )
-    gains = []
-    for size in args.sizes:
-        for seed in args.seeds:
-            field = realistic_field(np.random.default_rng(seed), size, size).with_drone(drone)
-            q = qubo.plan(field, seed=seed, time_limit_s=args.qubo_limit)
-            s_tour, _ = serpentine_best(field)
-            k = lkh.plan(field, seed=seed, time_limit_s=args.lkh_limit)
-            tq = score_tour(field, q.tour).flight_time_s
-            ts = score_tour(field, s_tour).flight_time_s
-            tk = score_tour(field, k.tour).flight_time_s
-            ref = min(ts, tk)
-            gain = 100.0 * (ref - tq) / ref
-            gains.append(gain)
-            name = f"{size}x{size}/s{seed}"
+    print(f"time_limit_s={args.qubo_limit} ({', '.join(planner_names)}), lkh {args.lkh_limit}")
+    head = f"{'field':>12} {'n':>5} {'serp s':>9} {'lkh s':>9}"
+    for name in planner_names:
+        head += f" {name + ' s':>9} {'gain %':>7} {'wall s':>6}"
+    print(head + "  method")
+    gains: dict[str, list[float]] = {name: [] for name in planner_names}
+    out = open(args.out, "a") if args.out else None  # noqa: SIM115
+    try:
+        for size in args.sizes:
+            for seed in args.seeds:
+                field = realistic_field(np.random.default_rng(seed), size, size).with_drone(drone)
+                s_tour, _ = serpentine_best(field)
+                k = lkh.plan(field, seed=seed, time_limit_s=args.lkh_limit)
+                ts = score_tour(field, s_tour).flight_time_s
+                tk = score_tour(field, k.tour).flight_time_s
+                ref = min(ts, tk)
+                name = f"{size}x{size}/s{seed}"
+                line = f"{name:>12} {field.n_targets:>5} {ts:>9.1f} {tk:>9.1f}"
+                row = {
+                    "field": name,
+                    "n_targets": field.n_targets,
+                    "serpentine_best_s": ts,
+                    "lkh_s": tk,
+                    "time_limit_s": args.qubo_limit,
+                }
+                methods = []
+                for pname, planner in solvers.items():
+                    res = planner.plan(field, seed=seed, time_limit_s=args.qubo_limit)
+                    score = score_tour(field, res.tour)
+                    tq = score.flight_time_s if score.valid else float("inf")
+                    gain = 100.0 * (ref - tq) / ref
+                    gains[pname].append(gain)
+                    line += f" {tq:>9.1f} {gain:>7.1f} {res.wall_time_s:>6.2f}"
+                    methods.append(str(res.info.get("method", "?")))
+                    row[pname] = {
+                        "flight_time_s": tq,
+                        "valid": score.valid,
+                        "gain_pct": gain,
+                        "wall_s": res.wall_time_s,
+                        "method": res.info.get("method"),
+                        "objective": res.info.get("objective"),
+                    }
+                print(line + "  " + ",".join(methods), flush=True)
+                if out is not None:
+                    out.write(json.dumps(row) + "\n")
+                    out.flush()
+    except KeyboardInterrupt:
+        print("interrupted: the rows so far are above (and in --out)")
+    finally:
+        if out is not None:
+            out.close()
+    for pname, g in gains.items():
+        if g:
+            better = sum(x > 0 for x in g)
             print(
-                f"{name:>12} {field.n_targets:>5} {tq:>9.1f} {ts:>9.1f} {tk:>9.1f} {gain:>7.1f}"
-                f"  {q.info.get('objective', '?')}",
-                flush=True,
+                f"{pname} better than the best of serpentine-best and lkh on {better}/{len(g)};"
+                f" mean gain {np.mean(g):.1f}%, worst {min(g):.1f}%"
             )
-    better = sum(g > 0 for g in gains)
-    print(f"qubo better on {better}/{len(gains)}; mean gain {np.mean(gains):.1f}%")
 
 
 def optimality(limit_s: float) -> None:
@@ -91,15 +129,18 @@ def optimality(limit_s: float) -> None:
         if 3 <= f.n_targets <= 12:
             fields.append(f)
     hits = 0
-    print(f"qubo time_limit_s={limit_s}: field, targets, exact s, qubo s, optimal")
+    print(f"qubo time_limit_s={limit_s}: field, targets, exact s, qubo s, optimal, chosen, wall s")
     for f in fields:
         f = f.with_drone(drone)
         te = score_tour(f, ExactMotionPlanner().plan(f).tour).flight_time_s
-        tq = score_tour(f, QuboPlanner(backend="local").plan(f, seed=0, time_limit_s=limit_s).tour)
+        res = QuboPlanner(backend="local").plan(f, seed=0, time_limit_s=limit_s)
+        tq = score_tour(f, res.tour)
         ok = tq.flight_time_s <= te + 1e-9
         hits += ok
         print(
-            f"{f.rows}x{f.cols} {f.n_targets:>3} {te:8.3f} {tq.flight_time_s:8.3f} {ok}", flush=True
+            f"{f.rows}x{f.cols} {f.n_targets:>3} {te:8.3f} {tq.flight_time_s:8.3f} {ok}"
+            f" {res.info.get('chosen', '-')} {res.wall_time_s:.2f}",
+            flush=True,
         )
     print(f"optimal on {hits}/{len(fields)}")
 

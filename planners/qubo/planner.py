@@ -48,11 +48,18 @@ DIRECT_MAX_TARGETS = 100
 #: (:mod:`planners.decompose.turns`; 16 targets: 43,875 dense triples, 910 non-zero on a 4x4).
 TURN_DIRECT_MAX_TARGETS = 16
 TURN_REPLICAS = 32
+#: Under stop-and-turn on small fields, the share of the budget the swath QUBO gets beside the
+#: turn model (a direct QUBO of at most ``(2 S) ** 2`` variables; its rounds take ~0.01 s).
+SWATH_SHARE = 0.2
 QUADRATIZATION: Literal["IshikawaKZFD", "Substitute"] = "IshikawaKZFD"
 OBJECTIVE_TURNS = (
     "flight time under stop-and-turn (pair + turn + hop terms; samples ranked exactly)"
 )
 OBJECTIVE_DISTANCE = "distance/speed proxy (travel_time_matrix)"
+OBJECTIVE_SWATHS = (
+    "flight time under stop-and-turn over swaths (maximal straight runs flown whole, joined "
+    "by rest-to-rest legs; planners.decompose.swaths)"
+)
 BACKENDS = ("auto", "local", "amplify-ae")
 
 
@@ -207,11 +214,45 @@ class QuboPlanner:
         turns = isinstance(field, Field) and field.drone.motion == "stop-and-turn"
         if turns and 1 < field.n_targets <= TURN_DIRECT_MAX_TARGETS:
             return self._plan_turns(field, seed, time_limit_s, backend, watch)
+        if turns and field.n_targets > TURN_DIRECT_MAX_TARGETS:
+            return self._plan_swaths(field, seed, time_limit_s, backend, watch)
         result = self._plan_distance(field, seed, time_limit_s, backend, watch)
-        objective = OBJECTIVE_DISTANCE
-        if turns:
-            objective += " (the field says stop-and-turn; not modelled at this size)"
-        return dataclasses.replace(result, info={**result.info, "objective": objective})
+        return dataclasses.replace(result, info={**result.info, "objective": OBJECTIVE_DISTANCE})
+
+    def _plan_swaths(
+        self,
+        field: Field,
+        seed: int | None,
+        time_limit_s: float | None,
+        backend: str,
+        watch: Stopwatch,
+    ) -> PlanResult:
+        """Stop-and-turn above the turn model's size: QUBOs over swath ends.
+
+        :mod:`planners.decompose.swaths`: the turn terms factor into pairs over the ends of
+        maximal straight swaths, so every window is the paper's quadratic permutation QUBO,
+        solved by the same client as the distance decomposition.
+        """
+        from planners.decompose import default_budget_s
+        from planners.decompose.swaths import plan_swaths
+
+        budget = check_time_limit(time_limit_s, None) or default_budget_s(field.n_targets)
+        solver = self._decompose_solver(backend)
+        # 5% stays back, as in the decomposition, for a round a loaded machine stretches
+        tour, info = plan_swaths(
+            field,
+            solver,
+            time_limit_s=max(1e-3, 0.95 * budget - watch.wall_s),
+            seed=0 if seed is None else seed,
+        )
+        info.update(
+            objective=OBJECTIVE_SWATHS,
+            feasible=True,
+            repaired=False,
+            params={"backend": backend, "time_limit_s": budget, "seed": seed},
+        )
+        solver_s = float(info["subproblems"]["solver_s"])
+        return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
 
     def _plan_mission(
         self,
@@ -285,6 +326,8 @@ class QuboPlanner:
         def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
             return QuboPlanner.plan(self, fld, **kwargs)
 
+        if field.drone.motion == "stop-and-turn":
+            return _swaths_then_split(plan_open, field, seed, budget, watch)
         info = {
             "method": "sweep sectors, each a loop by the QUBO decomposition, then planners.split",
             "limits": "cluster first (sweep sectors of equal dose), route each sector as a loop "
@@ -339,7 +382,11 @@ class QuboPlanner:
         # Amplify's conversion and quadratisation, and the decoding, around the search
         reserve = 0.05 + 4e-6 * (tq.n_cubic + tq.size**3)
         spent = watch.wall_s
-        solver_limit = limit if time_limit_s is None else max(0.1 * limit, limit - spent - reserve)
+        # a share for the swath QUBO, the second candidate (:meth:`_swath_candidate`)
+        swath_s = SWATH_SHARE * limit
+        solver_limit = (
+            limit if time_limit_s is None else max(0.1 * limit, limit - spent - reserve - swath_s)
+        )
         replicas = self.num_replicas
         if backend == "local" and replicas is None:
             # measured on small obstacle fields: 8 replicas miss optima that 32 find in 2 s
@@ -384,12 +431,43 @@ class QuboPlanner:
             },
             "repaired": False,
         }
-        if best is None:
+        solver_s = _execution_time_s(result, call_s)
+        swath = self._swath_candidate(field, seed, backend, limit, watch)
+        info["swath_candidate"] = {k: v for k, v in swath.items() if k != "tour"}
+        if best is None and swath["tour"] is None:
             info["feasible"] = False
             return PlanResult((), watch.wall_s, call_s, self.name, info)
-        info.update(feasible=True, energy=best[1], energy_offset_s=tq.offset_s)
+        if best is None or (swath["tour"] is not None and swath["flight_time_s"] < best[0]):
+            info.update(feasible=True, method="direct-turns+swaths", chosen="swaths")
+            return PlanResult(swath["tour"], watch.wall_s, solver_s, self.name, info)
+        info.update(feasible=True, energy=best[1], energy_offset_s=tq.offset_s, chosen="turns")
         tour = tuple(int(c) for c in field.targets[best[2]])
-        return PlanResult(tour, watch.wall_s, _execution_time_s(result, call_s), self.name, info)
+        return PlanResult(tour, watch.wall_s, solver_s, self.name, info)
+
+    def _swath_candidate(
+        self, field: Field, seed: int | None, backend: str, limit: float, watch: Stopwatch
+    ) -> dict[str, Any]:
+        """The swath QUBO on a small field, beside the turn model, in what is left of it.
+
+        The turn model covers every order but its quadratisation hides long serpentines
+        (2x6 and 6x2 strips, docs/turns.md); the swath QUBO holds exactly those tours.
+        """
+        from agri_gym.motion import tour_time_s
+        from planners.decompose.swaths import plan_swaths
+
+        left = 0.97 * limit - watch.wall_s
+        if left < 0.01:
+            return {"tour": None, "skipped": "no time left"}
+        tour, sinfo = plan_swaths(
+            field, self._decompose_solver(backend), time_limit_s=left, seed=seed or 0
+        )
+        return {
+            "tour": tour,
+            "flight_time_s": tour_time_s(field, tour),
+            "time_limit_s": left,
+            "swaths": sinfo["swaths"],
+            "orientation": sinfo["orientation"],
+        }
 
     def _plan_distance(
         self,
@@ -540,6 +618,26 @@ class QuboPlanner:
         from planners.decompose import make_settings
 
         return make_settings(self.decompose, self.polish)
+
+
+def _swaths_then_split(
+    plan_open: Any, field: Field, seed: int | None, budget_s: float, watch: Stopwatch
+) -> PlanResult:
+    """Stop-and-turn missions at scale: the swath tour (route first), :func:`planners.split`.
+
+    The sweep's loops come from the distance decomposition, whose many turns cost ~2x the
+    mission time under stop-and-turn (docs/turns.md); the open swath tour split optimally
+    under the motion model beat it on every field of the missions suite.
+    """
+    from planners.limits import route_first_split_second
+
+    left = max(0.05, budget_s - watch.wall_s)
+    result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=left)
+    info = {
+        **result.info,
+        "method": "swath tour (planners.decompose.swaths), then planners.split",
+    }
+    return dataclasses.replace(result, wall_time_s=watch.wall_s, info=info)
 
 
 #: Seconds per QUBO term that Amplify's model conversion and the client's own conversion take

@@ -1,0 +1,516 @@
+"""Swaths: the stop-and-turn decomposition, permutation QUBOs over the ends of straight runs.
+
+Under stop-and-turn a tour's time is ruled by its stops, and what real coverage tools fly is
+long straight swaths. A *swath* here is a maximal stretch of targets along one grid line (a row
+or a column; the start left out), with no no-fly cell between consecutive targets. Flown whole
+it is one straight run, whose time ``run_s`` is known (rest to rest over its length). A *swath
+tour* flies every swath once, in either direction, and joins the exit of one swath to the
+entry of the next by a leg. Its flight time under stop-and-turn is::
+
+    T = sum over swaths run_s(s) + sum over joins leg_s(exit, entry)
+
+with ``leg_s`` the leg flown rest to rest (:func:`agri_gym.motion.leg_times_s`): the UAV stops
+at both ends of a join, because a join changes heading. A swath of another line is off the
+heading, and two swaths of one line are split by a no-fly cell (a detour bends) or by the
+start, the one case of a join flown straight on: those joins (the swaths either side of the
+start, and the start into a swath of its own line) are charged what the merged run adds
+(:meth:`SwathGraph.pair_s`). So the turn terms over three consecutive cells factor into pairs:
+inside a swath every triple is straight on (no stop), at its ends every triple turns (a stop),
+and the model time equals the flight time of every swath tour except one that passes straight
+through a one-cell swath (a join, the cell, a join on one heading: no stop there, so the model
+is above the truth). That is the restriction of the triples this model makes, and the
+objective is quadratic in the paper's variables:
+
+* items: the ``2 S`` swath ends; ``x[t, e]`` = "at end ``e`` at step ``t``", one-hot on both
+  axes (the paper's permutation QUBO, start fixed before step 0);
+* pair cost ``P[e, f] = run_s(s) - M`` when ``e`` and ``f`` are the two ends of swath ``s``
+  (flying it), else ``leg_s(e, f)`` (a join);
+* ``M`` (:attr:`SwathSettings.bond`) is twice the longest join of the sub-problem (and at least
+  one second), so a permutation that splits a swath is never cheaper than one that keeps it
+  whole; orders that split one are discarded when decoded.
+
+The plan: a construction (the boustrophedon over swaths: lines from the start's line outward,
+each line's swaths from the end nearer the UAV), then windows of ``k`` consecutive swaths of
+the tour (``2 k`` items) with a fixed head (the exit of the swath before) and a fixed tail (the
+entry of the swath after). All windows of a round are disjoint permutation blocks of one QUBO,
+solved in one call by any :class:`~planners.decompose.solvers.SubSolver` (the local engine,
+Amplify AE, dwave SA: the model is quadratic, so SA gets it whole); a window's new order is kept
+only if it is cheaper. The cut points shift by ``k // 3 + 1`` each round and ``k`` grows by
+``window_step`` after a cycle with no gain; when the tour has at most ``k`` swaths, the window
+is the whole tour (one direct QUBO). Rows and columns are both built; the budget goes to the
+one whose construction is cheaper (shared when they are within ``share_within``), and the
+fastest tour under :func:`agri_gym.motion.tour_time_s` is kept.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from dataclasses import field as dataclass_field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agri_gym import Field
+from agri_gym.field import CellKind
+from agri_gym.motion import leg_times_s, rest_to_rest_time_s, tour_time_s
+from planners.decompose.core import _Stats
+from planners.decompose.solvers import SubSolver, order_costs
+from planners.decompose.subqubo import BlockCosts, SubPath
+
+__all__ = ["SwathGraph", "SwathSettings", "plan_swaths", "swath_graph", "window_qubo"]
+
+IntArray = NDArray[np.int64]
+FloatArray = NDArray[np.float64]
+ORIENTATIONS = ("rows", "columns")
+
+
+@dataclass(frozen=True)
+class SwathSettings:
+    """Knobs of the swath decomposition (see the module docstring).
+
+    Attributes:
+        window: first window length ``k``, in swaths (a QUBO of ``(2 k) ** 2`` variables).
+        max_window: longest window; a tour of at most this many swaths is one direct QUBO.
+        window_step: growth of ``k`` after a cycle of shifts without gain.
+        round_s: longest search of one round's QUBO.
+        bond: ``M`` as a multiple of the sub-problem's longest join.
+        share_within: both orientations get budget when their constructions are within this
+            fraction of each other (otherwise only the cheaper one is searched).
+    """
+
+    window: int = 12
+    max_window: int = 40
+    window_step: int = 4
+    round_s: float = 0.3
+    bond: float = 2.0
+    share_within: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("window", "max_window", "window_step"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.window < 2 or self.max_window < self.window:
+            raise ValueError(
+                f"need 2 <= window <= max_window, got window={self.window}, "
+                f"max_window={self.max_window}"
+            )
+        for name in ("round_s", "bond", "share_within"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.bond < 1.0:
+            raise ValueError(f"bond must be >= 1 (a split swath must never pay), got {self.bond}")
+
+
+@dataclass(frozen=True)
+class SwathGraph:
+    """The swaths of a field in one orientation, and the costs between their ends.
+
+    End ``2 s`` is swath ``s``'s first cell (lowest column or row), end ``2 s + 1`` its last;
+    end ``2 S`` is the start. Flying swath ``s`` *from* end ``e`` means entering at ``e``.
+
+    Attributes:
+        field: the field.
+        orientation: ``"rows"`` or ``"columns"``.
+        swaths: each swath's target cells, in line order.
+        run_s: each swath flown whole as one run, rest to rest.
+        end_cell: the cell of every end (``2 S + 1`` entries, the start last).
+    """
+
+    field: Field
+    orientation: str
+    swaths: tuple[tuple[int, ...], ...]
+    run_s: FloatArray
+    end_cell: IntArray
+    _length_m: FloatArray
+    _legs: dict[tuple[int, int], float] = dataclass_field(
+        default_factory=dict, repr=False, compare=False
+    )
+
+    @property
+    def n_swaths(self) -> int:
+        """``S``."""
+        return len(self.swaths)
+
+    @property
+    def start_end(self) -> int:
+        """The end id of the start (``2 S``)."""
+        return 2 * self.n_swaths
+
+    def join_s(self, a: IntArray, b: IntArray) -> FloatArray:
+        """Leg time from end ``a`` to end ``b`` flown rest to rest (vectorised, cached)."""
+        a = np.asarray(a, dtype=np.int64).ravel()
+        b = np.asarray(b, dtype=np.int64).ravel()
+        ca, cb = self.end_cell[a], self.end_cell[b]
+        key = ca * self.field.n_cells + cb
+        out = np.empty(a.size)
+        uniq, inverse = np.unique(key, return_inverse=True)
+        vals = np.empty(uniq.size)
+        missing: list[int] = []
+        for u, k in enumerate(uniq.tolist()):
+            v = self._legs.get(divmod(k, self.field.n_cells))
+            if v is None:
+                missing.append(u)
+            else:
+                vals[u] = v
+        if missing:
+            m = np.asarray(missing, dtype=np.int64)
+            fa, fb = np.divmod(uniq[m], self.field.n_cells)
+            got = leg_times_s(self.field, fa, fb)
+            vals[m] = got
+            pairs = zip(fa.tolist(), fb.tolist(), strict=True)
+            self._legs.update(zip(pairs, got.tolist(), strict=True))
+        out[:] = vals[inverse]
+        return out
+
+    def pair_s(self, a: IntArray, b: IntArray, bond_s: float) -> FloatArray:
+        """The QUBO's pair cost: a join, or ``run_s - bond_s`` between a swath's two ends."""
+        a = np.asarray(a, dtype=np.int64).ravel()
+        b = np.asarray(b, dtype=np.int64).ravel()
+        out = self.join_s(a, b)
+        s = self.start_end
+        same = (a // 2 == b // 2) & (a != b) & (a < s) & (b < s)
+        out[same] = self.run_s[a[same] // 2] - bond_s
+        self._straight_on(a, b, out, ~same & (a != b))
+        return out
+
+    def _straight_on(self, a: IntArray, b: IntArray, out: FloatArray, joins: NDArray[Any]) -> None:
+        """Joins that continue a swath's heading: the runs merge, and the join pays the rest.
+
+        Only joins along one line can (the two swaths either side of the start, the start
+        and a swath of its own line): when the UAV flies straight on from swath ``A`` through
+        the join into swath ``B``, one run ``t(L_A + d + L_B)`` replaces ``t(L_A)``, the
+        join and ``t(L_B)``, and as ``run_s`` already pays ``A`` and ``B``, the join costs
+        ``t(L_A + d + L_B) - t(L_A) - t(L_B)`` (``L = 0`` for a side that does not merge).
+        """
+        f = self.field
+        if f.drone.motion == "paper":
+            return
+        cols = f.cols
+        ca, cb = self.end_cell[a], self.end_cell[b]
+        if self.orientation == "columns":
+            line_a, line_b, at_a, at_b = ca % cols, cb % cols, ca // cols, cb // cols
+        else:
+            line_a, line_b, at_a, at_b = ca // cols, cb // cols, ca % cols, cb % cols
+        cand = np.flatnonzero(joins & (line_a == line_b) & (at_a != at_b))
+        if cand.size == 0:
+            return
+        a, b = a[cand], b[cand]
+        gap = np.abs(at_b[cand] - at_a[cand]) * f.cell_width_m
+        flown = f.leg_distances_m(ca[cand], cb[cand])
+        straight = flown <= gap * (1.0 + 1e-12) + 1e-12
+        heading = np.sign(at_b[cand] - at_a[cand])
+        s = self.start_end
+        # end 2 t + 1 is a swath's last cell: leaving there, it was flown toward higher cells
+        merge_a = (a < s) & (np.where(a % 2 == 1, 1, -1) == heading)
+        merge_b = (b < s) & (np.where(b % 2 == 0, 1, -1) == heading)
+        length = self.run_length_m
+        la = np.where(merge_a, length[np.minimum(a, s - 1) // 2], 0.0)
+        lb = np.where(merge_b, length[np.minimum(b, s - 1) // 2], 0.0)
+        use = straight & ((la > 0) | (lb > 0))
+        if not use.any():
+            return
+        d = f.drone
+
+        def t(x: FloatArray) -> FloatArray:
+            return np.asarray(rest_to_rest_time_s(x, d.speed_mps, d.accel_mps2, d.jerk_mps3))
+
+        la, lb, g = la[use], lb[use], gap[use]
+        out[cand[use]] = t(la + g + lb) - t(la) - t(lb)
+
+    @property
+    def run_length_m(self) -> FloatArray:
+        """Each swath's length in metres (first cell centre to last)."""
+        return self._length_m
+
+    def cost_s(self, ends: IntArray) -> float:
+        """Model time of a sequence of ends (pairs flown as swaths, the rest as joins)."""
+        e = np.asarray(ends, dtype=np.int64)
+        return float(self.pair_s(e[:-1], e[1:], 0.0).sum()) if e.size > 1 else 0.0
+
+    def tour(self, ends: IntArray) -> tuple[int, ...]:
+        """The cells of a swath tour given as the start end then entry, exit, entry, ..."""
+        cells = [self.field.start]
+        for entry in np.asarray(ends, dtype=np.int64)[1::2].tolist():
+            sw = self.swaths[entry // 2]
+            cells.extend(sw if entry % 2 == 0 else sw[::-1])
+        return tuple(int(c) for c in cells)
+
+
+def swath_graph(
+    field: Field, orientation: str = "rows", legs: dict[tuple[int, int], float] | None = None
+) -> SwathGraph:
+    """The swaths of ``field`` along rows or columns (see the module docstring).
+
+    ``legs``: a cache of leg times by (cell, cell) to share with other graphs of the field.
+    """
+    if not isinstance(field, Field):
+        raise ValueError(f"expected an agri_gym.Field, got {type(field).__name__}")
+    if orientation not in ORIENTATIONS:
+        raise ValueError(f"orientation must be one of {ORIENTATIONS}, got {orientation!r}")
+    grid = np.asarray(field.kind_grid)
+    if orientation == "columns":
+        grid = grid.T
+    start_rc = divmod(field.start, field.cols)
+    start_line = start_rc[1] if orientation == "columns" else start_rc[0]
+    start_along = start_rc[0] if orientation == "columns" else start_rc[1]
+    swaths: list[tuple[int, ...]] = []
+    for line in range(grid.shape[0]):
+        current: list[int] = []
+        for along in range(grid.shape[1]):
+            kind = grid[line, along]
+            is_start = line == start_line and along == start_along
+            if kind == CellKind.NOFLY or is_start:
+                if current:
+                    swaths.append(tuple(current))
+                current = []
+                continue
+            if kind == CellKind.TARGET:
+                current.append(
+                    along * field.cols + line
+                    if orientation == "columns"
+                    else line * field.cols + along
+                )
+        if current:
+            swaths.append(tuple(current))
+    w = field.cell_width_m
+    drone = field.drone
+
+    def along_of(cell: int) -> int:
+        return cell // field.cols if orientation == "columns" else cell % field.cols
+
+    lengths = np.asarray([(along_of(s[-1]) - along_of(s[0])) * w for s in swaths], dtype=float)
+    if drone.motion == "paper":
+        run = lengths / drone.speed_mps
+    else:
+        run = rest_to_rest_time_s(lengths, drone.speed_mps, drone.accel_mps2, drone.jerk_mps3)
+    ends = [c for s in swaths for c in (s[0], s[-1])] + [field.start]
+    return SwathGraph(
+        field,
+        orientation,
+        tuple(swaths),
+        np.asarray(run, dtype=float),
+        np.asarray(ends, dtype=np.int64),
+        lengths,
+        {} if legs is None else legs,
+    )
+
+
+def _construct(g: SwathGraph) -> IntArray:
+    """Boustrophedon over swaths: lines from the start's outward, the nearer side first."""
+    cols = g.field.cols
+    line_of = [(s[0] % cols if g.orientation == "columns" else s[0] // cols) for s in g.swaths]
+    r0 = g.field.start % cols if g.orientation == "columns" else g.field.start // cols
+    by_line: dict[int, list[int]] = {}
+    for s, line in enumerate(line_of):
+        by_line.setdefault(line, []).append(s)
+    best: IntArray | None = None
+    best_cost = math.inf
+    for low_first in (True, False):
+        low = sorted((ln for ln in by_line if ln <= r0), reverse=True)
+        high = sorted(ln for ln in by_line if ln > r0)
+        lines = low + high if low_first else high + low
+        ends = [g.start_end]
+        for line in lines:
+            group = by_line[line]
+            here = np.asarray([ends[-1], ends[-1]])
+            d = g.join_s(here, np.asarray([2 * group[0], 2 * group[-1] + 1]))
+            seq = group if d[0] <= d[1] else group[::-1]
+            for s in seq:
+                ends += [2 * s, 2 * s + 1] if seq is group else [2 * s + 1, 2 * s]
+        arr = np.asarray(ends, dtype=np.int64)
+        cost = g.cost_s(arr)
+        if cost < best_cost:
+            best, best_cost = arr, cost
+    assert best is not None
+    return best
+
+
+def window_qubo(
+    g: SwathGraph, items: IntArray, head: int, tail: int, bond: float
+) -> tuple[BlockCosts, float]:
+    """The permutation QUBO of one window: its coefficients and the bond ``M`` in seconds.
+
+    ``items`` are whole swaths' ends (entry, exit, ...), ``head`` the end flown just before
+    and ``tail`` the one flown just after (-1: an open end). For an order that keeps every
+    swath whole, the energy plus ``M`` per swath is the model time of ``head .. tail``.
+    """
+    items = np.asarray(items, dtype=np.int64)
+    m = items.size
+    joins = g.join_s(np.repeat(items, m), np.tile(items, m))
+    bond_s = max(bond * float(joins.max(initial=0.0)), 1.0)
+    mat = g.pair_s(np.repeat(items, m), np.tile(items, m), bond_s).reshape(m, m)
+    np.fill_diagonal(mat, 0.0)
+    first = g.pair_s(np.full(m, head), items, bond_s) if head >= 0 else np.zeros(m)
+    last = g.pair_s(items, np.full(m, tail), bond_s) if tail >= 0 else np.zeros(m)
+    return BlockCosts(mat, first, last), bond_s
+
+
+@dataclass
+class _Search:
+    graph: SwathGraph
+    solver: SubSolver
+    settings: SwathSettings
+    seed: int
+    stats: _Stats
+    rounds: int = 0
+    improved: int = 0
+    gain_s: float = 0.0
+
+
+def _window_round(run: _Search, ends: IntArray, k: int, shift: int, limit_s: float) -> float:
+    """One batched round of windows of ``k`` swaths; returns the gain (model seconds)."""
+    g = run.graph
+    n_sw = (ends.size - 1) // 2
+    if n_sw <= k:
+        starts = [0]
+        k = n_sw
+    else:
+        q = shift % (k + 1)
+        starts = list(range(q - (k + 1) if q else 0, n_sw, k + 1))
+    subs: list[SubPath] = []
+    costs: list[BlockCosts] = []
+    spans: list[tuple[int, int, int, int, float]] = []
+    for a in starts:
+        lo, hi = max(a, 0), min(a + k, n_sw)
+        if hi - lo < 2:
+            continue
+        items = ends[1 + 2 * lo : 1 + 2 * hi].copy()
+        head = int(ends[2 * lo])
+        tail = int(ends[1 + 2 * hi]) if hi < n_sw else -1
+        block, bond_s = window_qubo(g, items, head, tail, run.settings.bond)
+        subs.append(SubPath(items=items, head=head, tail=tail, current=np.arange(items.size)))
+        costs.append(block)
+        spans.append((lo, hi, head, tail, bond_s))
+    if not subs:
+        return 0.0
+
+    block_of = {id(sub): b for b, sub in enumerate(subs)}
+
+    def whole_swaths(sub: SubPath, orders: IntArray) -> FloatArray:
+        # energy + the bonds = model time, for orders that keep every swath whole
+        b = block_of[id(sub)]
+        c, bond_s = costs[b], spans[b][4]
+        e = sub.items[orders]
+        whole = np.all(e[:, 0::2] // 2 == e[:, 1::2] // 2, axis=1)
+        out = order_costs(c, orders) + bond_s * (sub.size // 2)
+        out[~whole] = np.inf
+        return np.asarray(out, dtype=np.float64)
+
+    res = run.solver.solve(
+        subs,
+        costs,
+        time_limit_s=max(limit_s, 1e-3),
+        seed=run.seed + run.rounds,
+        path_cost=whole_swaths,
+    )
+    run.stats.add("windows", subs, res)
+    run.rounds += 1
+    gain = 0.0
+    for sub, (lo, hi, head, tail, _), order, value in zip(
+        subs, spans, res.orders, res.costs, strict=True
+    ):
+        if order is None or not math.isfinite(float(value)):
+            continue
+        old = np.concatenate([[head], sub.items, [tail] if tail >= 0 else []]).astype(np.int64)
+        new_items = sub.items[order]
+        new = np.concatenate([[head], new_items, [tail] if tail >= 0 else []]).astype(np.int64)
+        delta = g.cost_s(old) - g.cost_s(new)
+        if delta > 1e-9:
+            ends[1 + 2 * lo : 1 + 2 * hi] = new_items
+            gain += delta
+            run.improved += 1
+    run.gain_s += gain
+    return gain
+
+
+def _search(run: _Search, ends: IntArray, deadline: float) -> IntArray:
+    s = run.settings
+    n_sw = (ends.size - 1) // 2
+    if n_sw < 2:
+        return ends
+    k = min(s.window, n_sw) if n_sw > s.max_window else n_sw
+    shift = 0
+    idle_shifts = 0
+    while True:
+        left = deadline - time.perf_counter()
+        if left <= 0.02:
+            break
+        gain = _window_round(run, ends, k, shift, min(s.round_s, left))
+        if gain > 1e-9:
+            idle_shifts = 0
+        else:
+            idle_shifts += 1
+        shift += k // 3 + 1
+        if idle_shifts >= 3 and k < n_sw:
+            k = min(k + s.window_step, s.max_window, n_sw)
+            idle_shifts = 0
+    return ends
+
+
+def plan_swaths(
+    field: Field,
+    solver: SubSolver,
+    *,
+    time_limit_s: float,
+    seed: int = 0,
+    settings: SwathSettings | None = None,
+) -> tuple[tuple[int, ...], dict[str, Any]]:
+    """Plan an open tour of ``field`` from its start by swath QUBOs; returns (cells, info).
+
+    ``time_limit_s`` is the wall-clock budget of the whole call.
+    """
+    s = settings or SwathSettings()
+    t0 = time.perf_counter()
+    deadline = t0 + float(time_limit_s)
+    legs: dict[tuple[int, int], float] = {}
+    graphs = [swath_graph(field, o, legs) for o in ORIENTATIONS]
+    built = [_construct(g) for g in graphs]
+    built_s = [g.cost_s(e) for g, e in zip(graphs, built, strict=True)]
+    order = np.argsort(built_s, kind="stable").tolist()
+    close = built_s[order[1]] <= (1.0 + s.share_within) * built_s[order[0]]
+    searched = order if close else order[:1]
+    stats = _Stats()
+    results: list[dict[str, Any]] = []
+    for rank, idx in enumerate(searched):
+        g = graphs[idx]
+        left = deadline - time.perf_counter()
+        share = left if rank == len(searched) - 1 else left * 0.6
+        run = _Search(g, solver, s, int(seed), stats)
+        ends = _search(run, built[idx].copy(), time.perf_counter() + share)
+        cells = g.tour(ends)
+        results.append(
+            {
+                "orientation": g.orientation,
+                "swaths": g.n_swaths,
+                "construct_cost_s": built_s[idx],
+                "final_cost_s": g.cost_s(ends),
+                "flight_time_s": tour_time_s(field, cells),
+                "rounds": run.rounds,
+                "improved": run.improved,
+                "gain_s": run.gain_s,
+                "cells": cells,
+            }
+        )
+    best = min(results, key=lambda r: r["flight_time_s"])
+    wall = time.perf_counter() - t0
+    info: dict[str, Any] = {
+        "method": "swaths",
+        "solver": solver.name,
+        "orientation": best["orientation"],
+        "swaths": best["swaths"],
+        "construct_cost_s": best["construct_cost_s"],
+        "final_cost_s": best["final_cost_s"],
+        "window_rounds": best["rounds"],
+        "window_improved": best["improved"],
+        "window_gain_s": best["gain_s"],
+        "orientations": [{k: v for k, v in r.items() if k != "cells"} for r in results],
+        "constructions_s": dict(zip(ORIENTATIONS, built_s, strict=True)),
+        "subproblems": stats.as_dict(wall),
+        "settings": asdict(s),
+    }
+    return best["cells"], info
