@@ -59,7 +59,7 @@ def test_bad_orientation_and_settings_are_value_errors() -> None:
     with pytest.raises(ValueError, match="orientation"):
         swath_graph(_field(), "diagonal")
     with pytest.raises(ValueError, match="bond"):
-        SwathSettings(bond=0.5)
+        SwathSettings(bond=1.5)
     with pytest.raises(ValueError, match="window"):
         SwathSettings(window=10, max_window=5)
 
@@ -127,7 +127,8 @@ def test_window_energy_plus_bonds_is_the_model_time(
     order = np.asarray(local)
     energy = float(order_costs(block, order[None, :])[0])
     new_ends = np.concatenate([[g.start_end], items[order]])
-    assert energy + bond_s * g.n_swaths == pytest.approx(g.cost_s(new_ends), abs=1e-7)
+    runs = float(g.run_s.sum())
+    assert energy + bond_s * g.n_swaths + runs == pytest.approx(g.cost_s(new_ends), abs=1e-7)
 
 
 @settings(max_examples=25, deadline=None)
@@ -146,12 +147,12 @@ def test_the_window_optimum_keeps_every_swath_whole(
     items = ends[1 + 2 * at : 7 + 2 * at]
     head = int(ends[2 * at])
     tail = int(ends[7 + 2 * at]) if 7 + 2 * at < ends.size else -1
-    block, _ = window_qubo(g, items, head, tail, 1.0)
+    block, _ = window_qubo(g, items, head, tail, 2.0)
     orders = np.asarray(list(itertools.permutations(range(6))))
     energy = order_costs(block, orders)
-    best = orders[int(np.argmin(energy))]
-    e = items[best]
-    assert np.all(e[0::2] // 2 == e[1::2] // 2)
+    e = items[orders]
+    whole = np.all(e[:, 0::2] // 2 == e[:, 1::2] // 2, axis=1)
+    assert energy[whole].min() <= energy[~whole].min() + 1e-9
 
 
 @pytest.mark.parametrize("solver_name", ["engine", "dwave-sa"])
@@ -216,3 +217,33 @@ def test_joins_flown_straight_on_through_the_start_are_charged_the_merged_run() 
         tour = g.tour(ends)
         assert score_tour(f, tour).flight_time_s == pytest.approx(want, abs=1e-9)
         assert g.cost_s(ends) == pytest.approx(want, abs=1e-9)
+
+
+def test_small_stop_and_turn_fields_get_the_swath_qubo_as_a_second_candidate() -> None:
+    from planners.qubo import QuboPlanner
+
+    # a 2x6 strip: the turn model's quadratisation misses its serpentine (docs/turns.md)
+    f = Field.rectangle(2, 6).with_drone(TURNS)
+    res = QuboPlanner().plan(f, seed=0, time_limit_s=1.0)
+    cand = res.info["swath_candidate"]
+    assert cand["swaths"] >= 1 and cand["flight_time_s"] > 0
+    assert res.info["chosen"] in ("turns", "swaths")
+    got = score_tour(f, res.tour)
+    assert got.valid
+    assert got.flight_time_s <= cand["flight_time_s"] + 1e-9
+    # the serpentine: two 25 m runs and one 5 m hop
+    assert got.flight_time_s == pytest.approx(2 * (25 / 5 + 2) + 2 * math.sqrt(2), abs=1e-9)
+
+
+@pytest.mark.parametrize("name", ["qubo", "sa"])
+def test_stop_and_turn_missions_route_the_swath_tour_and_split_it(name: str) -> None:
+    import planners
+
+    drone = DroneSpec(motion="stop-and-turn", tank_l=0.6, battery_s=120.0)
+    f = realistic_field(np.random.default_rng(2), 8, 8).with_drone(drone)
+    assert f.n_targets > 16
+    res = planners.make(name).plan(f, seed=0, time_limit_s=1.5)
+    score = score_tour(f, res.tour)
+    assert score.valid and score.sorties > 1
+    assert res.info["method"].startswith("swath tour")
+    assert "route first" in res.info["limits"]

@@ -23,11 +23,12 @@ objective is quadratic in the paper's variables:
 
 * items: the ``2 S`` swath ends; ``x[t, e]`` = "at end ``e`` at step ``t``", one-hot on both
   axes (the paper's permutation QUBO, start fixed before step 0);
-* pair cost ``P[e, f] = run_s(s) - M`` when ``e`` and ``f`` are the two ends of swath ``s``
-  (flying it), else ``leg_s(e, f)`` (a join);
+* pair cost ``P[e, f] = -M`` when ``e`` and ``f`` are the two ends of one swath (flying it:
+  every whole-swath order flies every swath, so the runs are a constant), else
+  ``leg_s(e, f)`` (a join);
 * ``M`` (:attr:`SwathSettings.bond`) is twice the longest join of the sub-problem (and at least
-  one second), so a permutation that splits a swath is never cheaper than one that keeps it
-  whole; orders that split one are discarded when decoded.
+  one second), so no permutation that splits a swath is cheaper than the best one that keeps
+  every swath whole (:func:`window_qubo`); orders that split one are discarded when decoded.
 
 The plan: a construction (the boustrophedon over swaths: lines from the start's line outward,
 each line's swaths from the end nearer the UAV), then windows of ``k`` consecutive swaths of
@@ -76,7 +77,8 @@ class SwathSettings:
         max_window: longest window; a tour of at most this many swaths is one direct QUBO.
         window_step: growth of ``k`` after a cycle of shifts without gain.
         round_s: longest search of one round's QUBO.
-        bond: ``M`` as a multiple of the sub-problem's longest join.
+        bond: ``M`` as a multiple of the sub-problem's longest join (at least 2, see
+            :func:`window_qubo`).
         share_within: both orientations get budget when their constructions are within this
             fraction of each other (otherwise only the cheaper one is searched).
     """
@@ -102,8 +104,8 @@ class SwathSettings:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if self.bond < 1.0:
-            raise ValueError(f"bond must be >= 1 (a split swath must never pay), got {self.bond}")
+        if self.bond < 2.0:
+            raise ValueError(f"bond must be >= 2 (a split swath must never pay), got {self.bond}")
 
 
 @dataclass(frozen=True)
@@ -167,14 +169,18 @@ class SwathGraph:
         out[:] = vals[inverse]
         return out
 
-    def pair_s(self, a: IntArray, b: IntArray, bond_s: float) -> FloatArray:
-        """The QUBO's pair cost: a join, or ``run_s - bond_s`` between a swath's two ends."""
+    def pair_s(self, a: IntArray, b: IntArray, bond_s: float | None = None) -> FloatArray:
+        """Pair cost: a join, or between a swath's two ends its ``run_s`` or ``-bond_s``.
+
+        Without ``bond_s`` it is the model's time; with it, the QUBO's (every whole-swath order
+        pays every run, so the runs are a constant and the bond alone holds a swath together).
+        """
         a = np.asarray(a, dtype=np.int64).ravel()
         b = np.asarray(b, dtype=np.int64).ravel()
         out = self.join_s(a, b)
         s = self.start_end
         same = (a // 2 == b // 2) & (a != b) & (a < s) & (b < s)
-        out[same] = self.run_s[a[same] // 2] - bond_s
+        out[same] = self.run_s[a[same] // 2] if bond_s is None else -bond_s
         self._straight_on(a, b, out, ~same & (a != b))
         return out
 
@@ -230,7 +236,7 @@ class SwathGraph:
     def cost_s(self, ends: IntArray) -> float:
         """Model time of a sequence of ends (pairs flown as swaths, the rest as joins)."""
         e = np.asarray(ends, dtype=np.int64)
-        return float(self.pair_s(e[:-1], e[1:], 0.0).sum()) if e.size > 1 else 0.0
+        return float(self.pair_s(e[:-1], e[1:]).sum()) if e.size > 1 else 0.0
 
     def tour(self, ends: IntArray) -> tuple[int, ...]:
         """The cells of a swath tour given as the start end then entry, exit, entry, ..."""
@@ -337,12 +343,21 @@ def window_qubo(
 
     ``items`` are whole swaths' ends (entry, exit, ...), ``head`` the end flown just before
     and ``tail`` the one flown just after (-1: an open end). For an order that keeps every
-    swath whole, the energy plus ``M`` per swath is the model time of ``head .. tail``.
+    swath whole, the energy plus ``M`` and ``run_s`` per swath is the model time of
+    ``head .. tail``. ``M = bond x`` the longest join of the window (head and tail included):
+    moving a split swath's end next to its partner changes the energy by at most
+    ``2 J - M`` (one join out, one join cut in two, the bond gained), so with ``bond >= 2``
+    no order that splits a swath is below the best whole one (joins are non-negative; a
+    straight-on join through the start is, whenever the gap is at least ``v^2 / a``).
     """
     items = np.asarray(items, dtype=np.int64)
     m = items.size
-    joins = g.join_s(np.repeat(items, m), np.tile(items, m))
-    bond_s = max(bond * float(joins.max(initial=0.0)), 1.0)
+    joins = [g.join_s(np.repeat(items, m), np.tile(items, m))]
+    if head >= 0:
+        joins.append(g.join_s(np.full(m, head), items))
+    if tail >= 0:
+        joins.append(g.join_s(items, np.full(m, tail)))
+    bond_s = max(bond * float(np.concatenate(joins).max(initial=0.0)), 1.0)
     mat = g.pair_s(np.repeat(items, m), np.tile(items, m), bond_s).reshape(m, m)
     np.fill_diagonal(mat, 0.0)
     first = g.pair_s(np.full(m, head), items, bond_s) if head >= 0 else np.zeros(m)
@@ -392,12 +407,13 @@ def _window_round(run: _Search, ends: IntArray, k: int, shift: int, limit_s: flo
     block_of = {id(sub): b for b, sub in enumerate(subs)}
 
     def whole_swaths(sub: SubPath, orders: IntArray) -> FloatArray:
-        # energy + the bonds = model time, for orders that keep every swath whole
+        # energy + the bonds + the runs = model time, for orders that keep every swath whole
         b = block_of[id(sub)]
         c, bond_s = costs[b], spans[b][4]
+        runs = float(g.run_s[sub.items[0::2] // 2].sum())
         e = sub.items[orders]
         whole = np.all(e[:, 0::2] // 2 == e[:, 1::2] // 2, axis=1)
-        out = order_costs(c, orders) + bond_s * (sub.size // 2)
+        out = order_costs(c, orders) + bond_s * (sub.size // 2) + runs
         out[~whole] = np.inf
         return np.asarray(out, dtype=np.float64)
 
