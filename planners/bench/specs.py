@@ -163,6 +163,14 @@ def optional_specs() -> list[PlannerSpec]:
             "reference",
         ),
         PlannerSpec.of(
+            "serpentine-best",
+            "serpentine",
+            {"orientation": "best"},
+            setting="reference",
+            note="the boustrophedon that flies fastest under the field's motion model (rows or "
+            "columns, either way in): the industry's pattern; the stop-and-turn baseline",
+        ),
+        PlannerSpec.of(
             "ga-scale",
             "ga",
             dict(SCALE_PARAMS),
