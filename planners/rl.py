@@ -18,6 +18,7 @@ stays fast; the network classes are built on first use by :func:`policy_class`.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from agri_gym.field import Field
+from agri_gym.field import CellKind, Field
 from planners.base import PlanResult, Stopwatch, check_seed, check_time_limit
 
 __all__ = [
@@ -42,6 +43,8 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 #: The shipped policy (made by ``python scripts/train_rl.py --retrain``).
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "agrispray_maskppo.zip"
 RETRAIN_HINT = "python scripts/train_rl.py --retrain"
+#: The canvas observation's channels (agri_gym.observe.CHANNELS).
+N_CHANNELS_OBS = 6
 
 
 @lru_cache(maxsize=1)
@@ -267,6 +270,122 @@ def rollout(
             mask = env.action_masks()
             steps += 1
     return env.tour, bool(not mask.any()), steps
+
+
+#: Side of the egocentric crop a policy sees on a field larger than its canvas (odd).
+CROP = 17
+
+
+def cell_logits(model: Any, obs: np.ndarray) -> np.ndarray:
+    """The policy's per-cell logits on an observation of *any* ``(6, H, W)`` shape.
+
+    The same modules as :class:`CellPolicy`'s forward pass (stem, residual 3x3 blocks with the
+    pooled in-field context, 1x1 head minus the nearest-first prior), applied fully
+    convolutionally, so a policy trained on one canvas runs on another.
+    """
+    import torch as th
+    from torch import nn
+
+    policy = model.policy
+    trunk, heads = policy.features_extractor, policy.mlp_extractor
+    with th.no_grad():
+        x_in = th.as_tensor(obs[None], dtype=th.float32, device=policy.device)
+        in_field = x_in[:, 4:5]
+        cells = in_field.sum(dim=(2, 3)).clamp(min=1.0)
+        x = th.relu(trunk.stem(x_in))
+        for k, conv in enumerate(trunk.blocks):
+            if k == trunk.context_at:
+                pooled = (x * in_field).sum(dim=(2, 3)) / cells
+                x = x + th.relu(trunk.context(pooled))[:, :, None, None]
+            x = x + th.relu(conv(x))
+        prior = nn.functional.softplus(heads.nearness_raw) * x_in[:, 5:6]
+        logits = heads.logits(x) - prior
+    return np.asarray(logits[0, 0].cpu().numpy(), dtype=np.float64)
+
+
+def crop_rollout(
+    model: Any,
+    field: Field,
+    *,
+    crop: int = CROP,
+    deadline: float | None = None,
+    threads: int | None = None,
+) -> tuple[tuple[int, ...], dict[str, Any]]:
+    """Roll the policy out on a field of any size, seeing an egocentric crop of it.
+
+    Each step the policy gets the canvas observation of the ``crop x crop`` cells centred on
+    the UAV, as if that crop were its field (cells beyond the field are canvas padding; leg
+    times are divided by the time to fly the crop's diagonal), and picks among the uncovered
+    targets in it by its logits (:func:`cell_logits`). When the crop holds no uncovered
+    target it grows (``2 k + 1``) until it does. If ``deadline`` (``time.perf_counter()``)
+    passes, the targets left are appended nearest first, and ``info`` counts them.
+
+    Returns:
+        ``(tour, info)``: the tour (start first, every target once) and counts of the steps,
+        the crops grown and the targets appended after the deadline.
+    """
+    import time
+
+    if isinstance(crop, bool) or not isinstance(crop, int) or crop < 3 or crop % 2 == 0:
+        raise ValueError(f"crop must be an odd int >= 3, got {crop!r}")
+    rows, cols, w = field.rows, field.cols, field.cell_width_m
+    speed = field.drone.speed_mps
+    kinds = np.asarray(field.kind_grid)
+    uncovered = kinds == CellKind.TARGET
+    cur = int(field.start)
+    uncovered[divmod(cur, cols)] = False
+    covered = np.zeros_like(uncovered)
+    covered[divmod(cur, cols)] = True
+    nofly = (kinds == CellKind.NOFLY).astype(np.float32)
+    left = int(uncovered.sum())
+    tour = [cur]
+    steps = grown = appended = 0
+    with _torch_threads(threads):
+        while left:
+            if deadline is not None and time.perf_counter() > deadline:
+                rest = np.flatnonzero(uncovered.ravel())
+                while rest.size:
+                    d = field.leg_distances_m(np.full(rest.size, cur), rest)
+                    cur = int(rest[int(np.argmin(d))])
+                    tour.append(cur)
+                    rest = rest[rest != cur]
+                    appended += 1
+                break
+            r, c = divmod(cur, cols)
+            size = crop
+            while True:
+                h = size // 2
+                r0, r1, c0, c1 = (
+                    max(r - h, 0),
+                    min(r + h + 1, rows),
+                    max(c - h, 0),
+                    min(c + h + 1, cols),
+                )
+                if uncovered[r0:r1, c0:c1].any() or size > 2 * max(rows, cols):
+                    break
+                size = 2 * size + 1
+                grown += 1
+            obs = np.zeros((N_CHANNELS_OBS, size, size), dtype=np.float32)
+            sr, sc = slice(r0 - r + h, r1 - r + h), slice(c0 - c + h, c1 - c + h)
+            obs[0, sr, sc] = uncovered[r0:r1, c0:c1]
+            obs[1, sr, sc] = covered[r0:r1, c0:c1]
+            obs[2, h, h] = 1.0
+            obs[3, sr, sc] = nofly[r0:r1, c0:c1]
+            obs[4, sr, sc] = 1.0
+            rr, cc = np.nonzero(uncovered[r0:r1, c0:c1])
+            cand = (rr + r0) * cols + (cc + c0)
+            legs = field.leg_distances_m(np.full(cand.size, cur), cand) / speed
+            diag = size * w * math.sqrt(2.0) / speed
+            obs[5, rr + (r0 - r + h), cc + (c0 - c + h)] = np.minimum(legs / diag, 1.0)
+            logits = cell_logits(model, obs)[rr + (r0 - r + h), cc + (c0 - c + h)]
+            cur = int(cand[int(np.argmax(logits))])
+            cr, ccol = divmod(cur, cols)
+            uncovered[cr, ccol] = False
+            covered[cr, ccol] = True
+            tour.append(cur)
+            left -= 1
+            steps += 1
+    return tuple(tour), {"steps": steps, "crops_grown": grown, "appended_after_deadline": appended}
 
 
 class RLPlanner:

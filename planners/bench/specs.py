@@ -287,8 +287,15 @@ def estimate_seconds(spec: PlannerSpec, fld: Field) -> float:
     """
     n = fld.n_targets
     params = dict(spec.params)
+    if spec.time_limit_s is not None and spec.name in ("qubo", "sa", "ga", "rl", "pyvrp"):
+        # plan(time_limit_s=...) is a wall-clock budget for the whole call
+        return spec.time_limit_s + 0.1
     if spec.name == "qubo":
-        limit = spec.time_limit_s or float(params.get("time_limit_s", 0.1))
+        if n > 100:  # the decomposition's default budget
+            from planners.decompose import default_budget_s
+
+            return default_budget_s(n)
+        limit = float(params.get("time_limit_s", 0.1))
         return limit + 0.1 + 2e-6 * n**3
     if spec.name == "sa":
         # dwave SA: reads x sweeps x (n - 1)^2 spins; 100 reads on 6x6 took 3.6 s here
