@@ -75,9 +75,6 @@ class DecomposeSettings:
         parity: choose tile exits of the chessboard colour a unit-step path needs.
         pair_segment: length of each segment of a two-segment window (0: none); see
             :mod:`planners.decompose.pairs`.
-        segment_length: positions per stretch of a segment round (0: none); see
-            :mod:`planners.decompose.segments` (the paper's motion model only).
-        segment_k: stretches per segment window (a QUBO of ``(2 k) ** 2`` variables).
         polish: ``None`` or ``"2opt"`` (classical, labelled; off by default).
     """
 
@@ -89,13 +86,11 @@ class DecomposeSettings:
     construct_share: float = 0.3
     round_s: float = 1.0
     pair_segment: int = 5
-    segment_length: int = 0
-    segment_k: int = 10
     parity: bool = True
     polish: str | None = None
 
     def __post_init__(self) -> None:
-        for name in ("tile", "block_size", "window", "max_window", "window_step", "segment_k"):
+        for name in ("tile", "block_size", "window", "max_window", "window_step"):
             v = getattr(self, name)
             if (
                 isinstance(v, bool)
@@ -103,9 +98,6 @@ class DecomposeSettings:
                 or v < (2 if name != "window_step" else 0)
             ):
                 raise ValueError(f"decompose setting {name} must be an integer >= 2, got {v!r}")
-        sl = self.segment_length
-        if isinstance(sl, bool) or not isinstance(sl, int) or sl < 0:
-            raise ValueError(f"decompose setting segment_length must be an int >= 0, got {sl!r}")
         if not 0.0 < float(self.construct_share) < 1.0:
             raise ValueError(f"construct_share must be in (0, 1), got {self.construct_share!r}")
         if not float(self.round_s) > 0.0:
@@ -435,8 +427,6 @@ def _windows(
     k = min(s.window, max(n - 1, 1))
     shift = 0
     idle = 0  # rounds in a row without an improvement
-    # stretches flown either way cost the same only with symmetric legs: the paper's model
-    segments_on = bool(s.segment_length) and run.turn is None and run.field.drone.motion == "paper"
     while n >= 4:
         left = run.remaining()
         # A round's search adapts to what is left; its set-up and decoding do not, so stop
@@ -463,21 +453,6 @@ def _windows(
                 )
             )
         limit = min(s.round_s, max(0.03, left / 12))
-        if segments_on and len(rounds) % 3 == 2:
-            from planners.decompose.segments import segment_round
-
-            offset = int(run.rng.integers(0, s.segment_length))
-            tour, record = segment_round(
-                run,
-                tour,
-                closed,
-                length=s.segment_length,
-                k=s.segment_k,
-                offset=offset,
-                limit_s=limit,
-            )
-            rounds.append({**record, "round_s": time.perf_counter() - r0})
-            continue
         if s.pair_segment and run.turn is None and len(rounds) % 2 == 1:
             from planners.decompose.pairs import pair_round
 
