@@ -274,6 +274,10 @@ def rollout(
 
 #: Side of the egocentric crop a policy sees on a field larger than its canvas (odd).
 CROP = 17
+#: Crops of the greedy rollouts on a big field with a time limit, in order (then sampling).
+BIG_CROPS = (17, 25, 13, 41)
+#: Softmax temperature of the sampled rollouts (on the policy's logits).
+SAMPLE_TEMPERATURE = 0.5
 
 
 def cell_logits(model: Any, obs: np.ndarray) -> np.ndarray:
@@ -310,6 +314,8 @@ def crop_rollout(
     crop: int = CROP,
     deadline: float | None = None,
     threads: int | None = None,
+    rng: np.random.Generator | None = None,
+    temperature: float = 1.0,
 ) -> tuple[tuple[int, ...], dict[str, Any]]:
     """Roll the policy out on a field of any size, seeing an egocentric crop of it.
 
@@ -318,7 +324,8 @@ def crop_rollout(
     times are divided by the time to fly the crop's diagonal), and picks among the uncovered
     targets in it by its logits (:func:`cell_logits`). When the crop holds no uncovered
     target it grows (``2 k + 1``) until it does. If ``deadline`` (``time.perf_counter()``)
-    passes, the targets left are appended nearest first, and ``info`` counts them.
+    passes, the targets left are appended nearest first (by straight line), and ``info`` counts
+    them.
 
     Returns:
         ``(tour, info)``: the tour (start first, every target once) and counts of the steps,
@@ -343,12 +350,15 @@ def crop_rollout(
     with _torch_threads(threads):
         while left:
             if deadline is not None and time.perf_counter() > deadline:
+                # nearest by straight line (cheap, so the deadline holds at any size)
                 rest = np.flatnonzero(uncovered.ravel())
+                rr, rc = np.divmod(rest, cols)
                 while rest.size:
-                    d = field.leg_distances_m(np.full(rest.size, cur), rest)
-                    cur = int(rest[int(np.argmin(d))])
+                    cr, ccol = divmod(cur, cols)
+                    k = int(np.argmin((rr - cr) ** 2 + (rc - ccol) ** 2))
+                    cur = int(rest[k])
                     tour.append(cur)
-                    rest = rest[rest != cur]
+                    rest, rr, rc = np.delete(rest, k), np.delete(rr, k), np.delete(rc, k)
                     appended += 1
                 break
             r, c = divmod(cur, cols)
@@ -378,7 +388,13 @@ def crop_rollout(
             diag = size * w * math.sqrt(2.0) / speed
             obs[5, rr + (r0 - r + h), cc + (c0 - c + h)] = np.minimum(legs / diag, 1.0)
             logits = cell_logits(model, obs)[rr + (r0 - r + h), cc + (c0 - c + h)]
-            cur = int(cand[int(np.argmax(logits))])
+            if rng is None:
+                pick = int(np.argmax(logits))
+            else:
+                z = (logits - logits.max()) / temperature
+                p = np.exp(z)
+                pick = int(rng.choice(p.size, p=p / p.sum()))
+            cur = int(cand[pick])
             cr, ccol = divmod(cur, cols)
             uncovered[cr, ccol] = False
             covered[cr, ccol] = True
@@ -400,15 +416,26 @@ class RLPlanner:
             synchronisation (measured here: 0.1 s vs 2.8 s per 8x8 rollout with 2 threads on
             busy shared cores). ``None`` leaves torch's own setting.
 
-    The rollout is deterministic (arg-max over the masked logits), so ``seed`` does not change
-    the tour; it is validated for the common interface. ``time_limit_s`` is validated too: a
-    rollout takes one forward pass per target (milliseconds), far below any sensible limit.
+        crop: on a field larger than the policy's canvas, the side of the egocentric crop the
+            policy sees each step (:func:`crop_rollout`; 17 by default).
+
+    A field that fits the canvas is rolled out in the env exactly as the policy was trained. A
+    larger one (any size: the network is fully convolutional, :func:`cell_logits`) is rolled
+    out on an egocentric crop that the policy takes for its field. The rollout is
+    deterministic (arg-max over the masked logits), so ``seed`` does not change the tour; it is
+    validated for the common interface. A rollout takes one forward pass per target
+    (milliseconds); if ``time_limit_s`` runs out on a big field, the targets left are appended
+    nearest first and ``info["appended_after_deadline"]`` counts them.
     """
 
     name = "rl"
 
     def __init__(
-        self, weights: str | Path | None = None, device: str = "auto", threads: int | None = 1
+        self,
+        weights: str | Path | None = None,
+        device: str = "auto",
+        threads: int | None = 1,
+        crop: int = CROP,
     ) -> None:
         self.weights = _weights_path(weights)
         self.device = _check_device(device)
@@ -417,12 +444,71 @@ class RLPlanner:
         ):
             raise ValueError(f"threads must be None or a positive int, got {threads!r}")
         self.threads = threads
+        if isinstance(crop, bool) or not isinstance(crop, int) or crop < 3 or crop % 2 == 0:
+            raise ValueError(f"crop must be an odd int >= 3, got {crop!r}")
+        self.crop = crop
         self.model = load_model(self.weights, self.device)
         self.canvas = model_canvas(self.model)
         meta_path = self.weights.with_suffix(".json")
         self.metadata: dict[str, Any] = (
             json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         )
+
+    def _plan_big(
+        self, field: Field, seed: int | None, limit: float | None, watch: Stopwatch
+    ) -> tuple[tuple[int, ...], dict[str, Any]]:
+        """A field beyond the canvas: crop rollouts, the fastest kept (see :class:`RLPlanner`).
+
+        Without a time limit, one greedy rollout on the ``crop`` crop. With one: greedy
+        rollouts on the crops of :data:`BIG_CROPS` (``crop`` first), then rollouts that sample
+        the policy (temperature :data:`SAMPLE_TEMPERATURE`, seeded) while the budget allows
+        another; the policy's tours are ranked by :func:`agri_gym.motion.tour_time_s`, the
+        objective (under the field's motion model).
+        """
+        import time
+
+        from agri_gym.motion import tour_time_s
+
+        deadline = None if limit is None else watch.started + 0.95 * limit
+        t0 = time.perf_counter()
+        tour, extra = crop_rollout(
+            self.model, field, crop=self.crop, deadline=deadline, threads=self.threads
+        )
+        if deadline is None or extra["appended_after_deadline"]:
+            return tour, {**extra, "rollouts": 1, "best": f"greedy, crop {self.crop}"}
+        per_cell_s = (time.perf_counter() - t0) / self.crop**2  # per crop cell, whole rollout
+        best, best_s, label = tour, tour_time_s(field, tour), f"greedy, crop {self.crop}"
+        rng = np.random.default_rng(seed)
+        queue = [c for c in BIG_CROPS if c != self.crop]
+        rollouts = 1
+        while True:
+            crop, sampled = (queue.pop(0), False) if queue else (self.crop, True)
+            need = per_cell_s * max(crop, 13) ** 2
+            if time.perf_counter() + 1.2 * need > deadline:
+                if sampled:
+                    break
+                continue  # another crop (or the sampling) may still fit
+            cand, info = crop_rollout(
+                self.model,
+                field,
+                crop=crop,
+                deadline=deadline,
+                threads=self.threads,
+                rng=rng if sampled else None,
+                temperature=SAMPLE_TEMPERATURE,
+            )
+            rollouts += 1
+            if info["appended_after_deadline"]:
+                break  # cut short: not the policy's tour
+            value = tour_time_s(field, cand)
+            if value < best_s:
+                best, best_s = cand, value
+                label = (
+                    f"sampled (T={SAMPLE_TEMPERATURE}), crop {crop}"
+                    if sampled
+                    else (f"greedy, crop {crop}")
+                )
+        return best, {**extra, "rollouts": rollouts, "best": label}
 
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
@@ -432,19 +518,27 @@ class RLPlanner:
         if not isinstance(field, Field):
             raise ValueError(f"field must be an agri_gym.Field, got {type(field).__name__}")
         check_seed(seed)
-        check_time_limit(time_limit_s, None)
-        check_fits(field, self.canvas)
+        limit = check_time_limit(time_limit_s, None)
+        fits = field.rows <= self.canvas[0] and field.cols <= self.canvas[1]
+        extra: dict[str, Any] = {}
         with watch.solver():
-            tour, complete, steps = rollout(self.model, field, threads=self.threads)
+            if fits:
+                tour, complete, steps = rollout(self.model, field, threads=self.threads)
+            else:
+                tour, extra = self._plan_big(field, seed, limit, watch)
+                complete, steps = len(tour) == field.n_targets, int(extra["steps"])
         info = {
             "feasible": complete,
             "steps": steps,
+            "observation": "canvas" if fits else f"egocentric {self.crop}x{self.crop} crop",
+            **extra,
             "params": {
                 "weights": str(self.weights),
                 "device": self.device,
                 "torch_device": str(self.model.device),
                 "threads": self.threads,
                 "canvas": list(self.canvas),
+                "crop": self.crop,
                 "deterministic": True,
                 "trained_timesteps": self.metadata.get("timesteps"),
             },

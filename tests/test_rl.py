@@ -96,13 +96,51 @@ def test_corrupt_weights_file(tmp_path):
         planners.make("rl", weights=bad)
 
 
-def test_field_larger_than_canvas(rl):
-    with pytest.raises(
-        ValueError, match=r"9x9 is larger than the RL policy's 8x8 canvas.*--retrain"
-    ):
-        rl.plan(Field.rectangle(9, 9))
-    with pytest.raises(ValueError, match="8x8 canvas"):
-        rl.plan(Field.rectangle(4, 10))
+def test_cell_logits_are_the_policys_own_on_its_canvas(rl):
+    import numpy as np
+    import torch as th
+
+    from agri_gym.env import AgriSprayEnv
+    from planners.rl import cell_logits
+
+    env = AgriSprayEnv(_suite("ring-8x8"), canvas=rl.canvas)
+    obs, _ = env.reset()
+    for action in np.flatnonzero(env.action_masks())[:3]:
+        obs, *_ = env.step(int(action))
+    ours = cell_logits(rl.model, obs).ravel()
+    with th.no_grad():
+        dist = rl.model.policy.get_distribution(th.as_tensor(obs[None]))
+        theirs = dist.distribution.logits[0].numpy()  # normalised: log-softmax
+    ours = ours - np.log(np.exp(ours - ours.max()).sum()) - ours.max()
+    assert np.allclose(ours, theirs, atol=1e-4)
+
+
+def test_fields_larger_than_the_canvas_are_rolled_out_on_a_crop(rl):
+    import numpy as np
+
+    from agri_gym.generators import realistic_field
+
+    for field in (Field.rectangle(9, 9), realistic_field(np.random.default_rng(5), 20, 20)):
+        res = rl.plan(field, seed=0)  # no budget: one greedy rollout
+        score = score_tour(field, res.tour)
+        assert score.valid and res.info["feasible"]
+        assert res.info["observation"] == "egocentric 17x17 crop"
+        assert res.info["steps"] == field.n_targets - 1
+        assert res.info["appended_after_deadline"] == 0
+        assert res.info["rollouts"] == 1
+    # a budget: more rollouts (other crops, then sampled), the fastest kept
+    field = realistic_field(np.random.default_rng(7), 12, 12)
+    greedy = score_tour(field, rl.plan(field, seed=0).tour).flight_time_s
+    run = rl.plan(field, seed=3, time_limit_s=1.5)
+    assert run.info["rollouts"] > 1
+    assert score_tour(field, run.tour).flight_time_s <= greedy + 1e-9
+    # a budget that runs out: the rest nearest first, counted, still a valid tour
+    big = realistic_field(np.random.default_rng(6), 40, 40)
+    res = rl.plan(big, seed=0, time_limit_s=0.05)
+    assert score_tour(big, res.tour).valid
+    assert res.info["appended_after_deadline"] > 0
+    with pytest.raises(ValueError, match="crop"):
+        planners.make("rl", crop=8)
 
 
 @pytest.mark.parametrize(
