@@ -228,6 +228,24 @@ def _distinct_parents(
     return population[chosen].copy(), chosen
 
 
+_KERNELS_WARM = False
+
+
+def _warm_kernels() -> None:
+    """Compile (or load from numba's cache) the long-tour kernels, once per process.
+
+    Done when a ``gx`` planner is made, not in ``plan()``: a first compile takes ~5 s here,
+    which would overrun a short budget (a 5 s ``plan()`` on 20x20 took 10.5 s on a cold
+    cache); with it out of the way the first call honours its budget like every other.
+    """
+    global _KERNELS_WARM
+    if _KERNELS_WARM:
+        return
+    _KERNELS_WARM = True
+    tiny = Field.rectangle(3, 4)
+    GAPlanner(operators="gx", population=4, parents=2, generations=2).plan(tiny, seed=0)
+
+
 class _Tracker:
     """Mutable run state shared by the pygad callbacks of one plan() call."""
 
@@ -346,6 +364,9 @@ class GAPlanner:
             ("seed_noise", float(noise)),
         ):
             object.__setattr__(self, key, value)
+        if self.operators == "gx":
+            _warm_kernels()
+
 
     @property
     def params(self) -> dict[str, Any]:
