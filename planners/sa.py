@@ -205,6 +205,10 @@ SWEEP_MIN_TARGETS = 16
 SWATH_MIN_TARGETS = 16
 #: SA's swath windows (:class:`planners.decompose.swaths.SwathSettings` fields).
 SA_SWATHS = {"window": 5, "max_window": 6, "window_step": 1}
+#: Stop-and-turn on small fields: the swath candidate's share of the budget, and its seconds
+#: when the planner has no budget (the paper's 1000 reads).
+SWATH_SHARE = 0.2
+SWATH_SMALL_S = 0.3
 
 
 class SAPlanner:
@@ -378,11 +382,62 @@ class SAPlanner:
         turns = isinstance(field, Field) and field.drone.motion == "stop-and-turn"
         if turns and field.n_targets > SWATH_MIN_TARGETS and self.sampler == "sa":
             return self._plan_swaths(field, seed, time_limit_s)
-        result = self._plan(field, seed=seed, time_limit_s=time_limit_s)
+        small_turns = turns and self.sampler == "sa" and isinstance(field, Field)
+        small_turns = small_turns and field.n_targets > 2
+        limit = check_time_limit(time_limit_s, self.time_limit_s)
+        inner = None if limit is None or not small_turns else (1.0 - SWATH_SHARE) * limit
+        result = self._plan(field, seed=seed, time_limit_s=inner if small_turns else time_limit_s)
         objective = "distance/speed proxy (travel_time_matrix QUBO)"
-        if turns:
+        if not turns:
+            return dataclasses.replace(result, info={**result.info, "objective": objective})
+        if not small_turns:
             objective += " (the field says stop-and-turn; the turn terms are not given to SA)"
-        return dataclasses.replace(result, info={**result.info, "objective": objective})
+            return dataclasses.replace(result, info={**result.info, "objective": objective})
+        return self._with_swath_candidate(field, seed, limit, result)
+
+    def _with_swath_candidate(
+        self, field: Field, seed: int | None, limit: float | None, result: PlanResult
+    ) -> PlanResult:
+        """Stop-and-turn on a small field: the distance QUBO's tour or SA's swath QUBO tour.
+
+        The swath QUBO (:mod:`planners.decompose.swaths`) is quadratic, so SA gets the
+        stop-and-turn objective over swaths; the faster tour under
+        :func:`agri_gym.motion.tour_time_s` is kept (``info["chosen"]``).
+        """
+        from agri_gym.motion import tour_time_s
+        from planners.decompose import DwaveSASolver
+        from planners.decompose.swaths import SwathSettings, plan_swaths
+
+        t0 = time.perf_counter()
+        share = SWATH_SMALL_S if limit is None else max(0.01, limit - result.wall_time_s)
+        solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
+        tour, sinfo = plan_swaths(
+            field,
+            solver,
+            time_limit_s=share,
+            seed=0 if seed is None else seed,
+            settings=SwathSettings(**SA_SWATHS),
+        )
+        swath_s = tour_time_s(field, tour)
+        base_s = tour_time_s(field, result.tour) if result.tour else math.inf
+        info = {
+            **result.info,
+            "objective": "flight time under stop-and-turn: the distance QUBO's tour or the swath "
+            "QUBO's (planners.decompose.swaths, quadratic: SA gets it whole), the faster kept",
+            "swath_candidate": {
+                "flight_time_s": swath_s,
+                "swaths": sinfo["swaths"],
+                "orientation": sinfo["orientation"],
+                "time_limit_s": share,
+            },
+        }
+        wall = result.wall_time_s + (time.perf_counter() - t0)
+        if swath_s < base_s:
+            solver_s = result.solver_time_s + float(sinfo["subproblems"]["solver_s"])
+            info.update(chosen="swaths", feasible=True)
+            return PlanResult(tour, wall, solver_s, self.name, info)
+        info["chosen"] = "distance QUBO"
+        return dataclasses.replace(result, wall_time_s=wall, info=info)
 
     def _plan_swaths(
         self, field: Field, seed: int | None, time_limit_s: float | None

@@ -78,7 +78,12 @@ def test_leg_times_are_single_flights_rest_to_rest() -> None:
 def swath_tours(draw: st.DrawFn) -> tuple[Field, str, np.ndarray]:
     seed = draw(st.integers(0, 10_000))
     rows, cols = draw(st.integers(3, 7)), draw(st.integers(3, 7))
-    f = realistic_field(np.random.default_rng(seed), rows, cols).with_drone(TURNS)
+    drone = draw(
+        st.sampled_from(
+            [TURNS, DroneSpec(speed_mps=8.0, motion="stop-and-turn", accel_mps2=1.5, jerk_mps3=2.0)]
+        )
+    )
+    f = realistic_field(np.random.default_rng(seed), rows, cols).with_drone(drone)
     orientation = draw(st.sampled_from(["rows", "columns"]))
     g = swath_graph(f, orientation)
     order = draw(st.permutations(range(g.n_swaths)))

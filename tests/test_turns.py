@@ -116,4 +116,11 @@ def test_sa_says_what_it_was_given() -> None:
 
     f = Field.rectangle(2, 3).with_drone(TURNS)
     res = SAPlanner(num_reads=2, num_sweeps=50).plan(f, seed=0)
-    assert "turn terms are not given" in res.info["objective"]
+    # small stop-and-turn fields: the distance QUBO's tour or the swath QUBO's, the faster
+    assert "swath QUBO" in res.info["objective"]
+    assert res.info["chosen"] in ("swaths", "distance QUBO")
+    got = tour_time_s(f, res.tour)
+    assert got <= res.info["swath_candidate"]["flight_time_s"] + 1e-9
+    # Tabu has no swath model: it says what it was given
+    tabu = SAPlanner(sampler="tabu", num_reads=2, time_limit_s=0.2).plan(f, seed=0)
+    assert "turn terms are not given" in tabu.info["objective"]
