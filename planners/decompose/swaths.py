@@ -61,7 +61,14 @@ from planners.decompose.core import _Stats
 from planners.decompose.solvers import SubSolver, order_costs
 from planners.decompose.subqubo import BlockCosts, SubPath
 
-__all__ = ["SwathGraph", "SwathSettings", "plan_swaths", "swath_graph", "window_qubo"]
+__all__ = [
+    "SwathGraph",
+    "SwathSettings",
+    "mixed_graphs",
+    "plan_swaths",
+    "swath_graph",
+    "window_qubo",
+]
 
 IntArray = NDArray[np.int64]
 FloatArray = NDArray[np.float64]
@@ -117,8 +124,10 @@ class SwathGraph:
 
     Attributes:
         field: the field.
-        orientation: ``"rows"`` or ``"columns"``.
+        orientation: ``"rows"``, ``"columns"`` or a mixed one's label (``"rows|columns@c4"``:
+            rows left of column 4, columns from it on).
         swaths: each swath's target cells, in line order.
+        axis: each swath's axis (0 along a row, 1 along a column).
         run_s: each swath flown whole as one run, rest to rest.
         end_cell: the cell of every end (``2 S + 1`` entries, the start last).
     """
@@ -128,6 +137,7 @@ class SwathGraph:
     swaths: tuple[tuple[int, ...], ...]
     run_s: FloatArray
     end_cell: IntArray
+    axis: IntArray
     _length_m: FloatArray
     _legs: dict[tuple[int, int], float] = dataclass_field(
         default_factory=dict, repr=False, compare=False
@@ -187,10 +197,11 @@ class SwathGraph:
     def _straight_on(self, a: IntArray, b: IntArray, out: FloatArray, joins: NDArray[Any]) -> None:
         """Joins that continue a swath's heading: the runs merge, and the join pays the rest.
 
-        Only joins along one line can (the two swaths either side of the start, the start
-        and a swath of its own line): when the UAV flies straight on from swath ``A`` through
-        the join into swath ``B``, one run ``t(L_A + d + L_B)`` replaces ``t(L_A)``, the
-        join and ``t(L_B)``, and as ``run_s`` already pays ``A`` and ``B``, the join costs
+        A join along a grid line can (the two swaths either side of the start, the start and
+        a swath of its own line; with swaths of both orientations, a swath that a join
+        continues into another's line): when the UAV flies straight on from swath ``A``
+        through the join into swath ``B``, one run ``t(L_A + d + L_B)`` replaces ``t(L_A)``,
+        the join and ``t(L_B)``, and as ``run_s`` already pays ``A`` and ``B``, the join costs
         ``t(L_A + d + L_B) - t(L_A) - t(L_B)`` (``L = 0`` for a side that does not merge).
         """
         f = self.field
@@ -198,22 +209,31 @@ class SwathGraph:
             return
         cols = f.cols
         ca, cb = self.end_cell[a], self.end_cell[b]
-        if self.orientation == "columns":
-            line_a, line_b, at_a, at_b = ca % cols, cb % cols, ca // cols, cb // cols
-        else:
-            line_a, line_b, at_a, at_b = ca // cols, cb // cols, ca % cols, cb % cols
-        cand = np.flatnonzero(joins & (line_a == line_b) & (at_a != at_b))
+        dr = cb // cols - ca // cols
+        dc = cb % cols - ca % cols
+        cand = np.flatnonzero(joins & ((dr == 0) != (dc == 0)))
         if cand.size == 0:
             return
-        a, b = a[cand], b[cand]
-        gap = np.abs(at_b[cand] - at_a[cand]) * f.cell_width_m
+        a, b, dr, dc = a[cand], b[cand], dr[cand], dc[cand]
+        gap = (np.abs(dr) + np.abs(dc)) * f.cell_width_m
         flown = f.leg_distances_m(ca[cand], cb[cand])
         straight = flown <= gap * (1.0 + 1e-12) + 1e-12
-        heading = np.sign(at_b[cand] - at_a[cand])
         s = self.start_end
-        # end 2 t + 1 is a swath's last cell: leaving there, it was flown toward higher cells
-        merge_a = (a < s) & (np.where(a % 2 == 1, 1, -1) == heading)
-        merge_b = (b < s) & (np.where(b % 2 == 0, 1, -1) == heading)
+        # a swath's heading: along its axis (0 rows: +columns, 1 columns: +rows) toward its
+        # last cell when flown first-to-last; end 2 t + 1 is the last cell, so leaving there
+        # (or entering at 2 t) it is flown toward higher cells
+        axis = np.append(self.axis, -1)
+        ax_a, ax_b = axis[np.minimum(a, s) // 2], axis[np.minimum(b, s) // 2]
+        sign_a = np.where(a % 2 == 1, 1, -1)
+        sign_b = np.where(b % 2 == 0, 1, -1)
+
+        def along(ax: IntArray, sign: IntArray) -> NDArray[Any]:
+            return ((ax == 0) & (dr == 0) & (np.sign(dc) == sign)) | (
+                (ax == 1) & (dc == 0) & (np.sign(dr) == sign)
+            )
+
+        merge_a = (a < s) & along(ax_a, sign_a)
+        merge_b = (b < s) & along(ax_b, sign_b)
         length = self.run_length_m
         la = np.where(merge_a, length[np.minimum(a, s - 1) // 2], 0.0)
         lb = np.where(merge_b, length[np.minimum(b, s - 1) // 2], 0.0)
@@ -248,66 +268,106 @@ class SwathGraph:
 
 
 def swath_graph(
-    field: Field, orientation: str = "rows", legs: dict[tuple[int, int], float] | None = None
+    field: Field,
+    orientation: str = "rows",
+    legs: dict[tuple[int, int], float] | None = None,
+    *,
+    axis_grid: NDArray[Any] | None = None,
 ) -> SwathGraph:
     """The swaths of ``field`` along rows or columns (see the module docstring).
 
     ``legs``: a cache of leg times by (cell, cell) to share with other graphs of the field.
+    ``axis_grid``: a ``(rows, cols)`` array of 0 (the cell is flown along its row) and 1
+    (along its column) for swaths of both orientations (:func:`mixed_graphs`);
+    ``orientation`` is then only the graph's label. A swath ends where the axis changes.
     """
     if not isinstance(field, Field):
         raise ValueError(f"expected an agri_gym.Field, got {type(field).__name__}")
-    if orientation not in ORIENTATIONS:
-        raise ValueError(f"orientation must be one of {ORIENTATIONS}, got {orientation!r}")
-    grid = np.asarray(field.kind_grid)
-    if orientation == "columns":
-        grid = grid.T
-    start_rc = divmod(field.start, field.cols)
-    start_line = start_rc[1] if orientation == "columns" else start_rc[0]
-    start_along = start_rc[0] if orientation == "columns" else start_rc[1]
+    if axis_grid is None:
+        if orientation not in ORIENTATIONS:
+            raise ValueError(f"orientation must be one of {ORIENTATIONS}, got {orientation!r}")
+        axis_grid = np.full((field.rows, field.cols), ORIENTATIONS.index(orientation))
+    axis_grid = np.asarray(axis_grid)
+    if axis_grid.shape != (field.rows, field.cols) or not np.isin(axis_grid, (0, 1)).all():
+        raise ValueError(f"axis_grid must be a {field.rows}x{field.cols} array of 0 and 1")
+    kinds = np.asarray(field.kind_grid)
+    cols = field.cols
     swaths: list[tuple[int, ...]] = []
-    for line in range(grid.shape[0]):
-        current: list[int] = []
-        for along in range(grid.shape[1]):
-            kind = grid[line, along]
-            is_start = line == start_line and along == start_along
-            if kind == CellKind.NOFLY or is_start:
-                if current:
-                    swaths.append(tuple(current))
-                current = []
-                continue
-            if kind == CellKind.TARGET:
-                current.append(
-                    along * field.cols + line
-                    if orientation == "columns"
-                    else line * field.cols + along
-                )
-        if current:
-            swaths.append(tuple(current))
+    axes: list[int] = []
+    for ax in (0, 1):
+        grid, mine = (kinds, axis_grid == 0) if ax == 0 else (kinds.T, (axis_grid == 1).T)
+        start = divmod(field.start, cols)
+        start = start if ax == 0 else start[::-1]
+        for line in range(grid.shape[0]):
+            current: list[int] = []
+            for at in range(grid.shape[1]):
+                kind = grid[line, at]
+                stop = kind == CellKind.NOFLY or (line, at) == start
+                if stop or (kind == CellKind.TARGET and not mine[line, at]):
+                    if current:
+                        swaths.append(tuple(current))
+                        axes.append(ax)
+                    current = []
+                    continue
+                if kind == CellKind.TARGET:
+                    current.append(line * cols + at if ax == 0 else at * cols + line)
+            if current:
+                swaths.append(tuple(current))
+                axes.append(ax)
     w = field.cell_width_m
     drone = field.drone
-
-    def along_of(cell: int) -> int:
-        return cell // field.cols if orientation == "columns" else cell % field.cols
-
-    lengths = np.asarray([(along_of(s[-1]) - along_of(s[0])) * w for s in swaths], dtype=float)
+    lengths = np.asarray(
+        [
+            (abs(sw[-1] % cols - sw[0] % cols) if ax == 0 else abs(sw[-1] // cols - sw[0] // cols))
+            * w
+            for sw, ax in zip(swaths, axes, strict=True)
+        ],
+        dtype=float,
+    )
     if drone.motion == "paper":
         run = lengths / drone.speed_mps
     else:
         run = rest_to_rest_time_s(lengths, drone.speed_mps, drone.accel_mps2, drone.jerk_mps3)
-    ends = [c for s in swaths for c in (s[0], s[-1])] + [field.start]
+    ends = [c for sw in swaths for c in (sw[0], sw[-1])] + [field.start]
     return SwathGraph(
         field,
         orientation,
         tuple(swaths),
         np.asarray(run, dtype=float),
         np.asarray(ends, dtype=np.int64),
+        np.asarray(axes, dtype=np.int64),
         lengths,
         {} if legs is None else legs,
     )
 
 
+def mixed_graphs(
+    field: Field, legs: dict[tuple[int, int], float] | None = None
+) -> list[SwathGraph]:
+    """Swath graphs of both orientations: the field cut once, rows one side, columns the other.
+
+    Every vertical cut (between columns ``c - 1`` and ``c``) and horizontal cut, each both
+    ways round: ``2 (rows - 1 + cols - 1)`` graphs. On small fields broken by obstacles the
+    best tour often flies one part along rows and another along columns (docs/turns.md).
+    """
+    out: list[SwathGraph] = []
+    r_idx, c_idx = np.indices((field.rows, field.cols))
+    for name, idx, n in (("c", c_idx, field.cols), ("r", r_idx, field.rows)):
+        for cut in range(1, n):
+            for low in (0, 1):
+                grid = np.where(idx < cut, low, 1 - low)
+                label = f"{ORIENTATIONS[low]}|{ORIENTATIONS[1 - low]}@{name}{cut}"
+                out.append(swath_graph(field, label, legs, axis_grid=grid))
+    return out
+
+
 def _construct(g: SwathGraph) -> IntArray:
-    """Boustrophedon over swaths: lines from the start's outward, the nearer side first."""
+    """Boustrophedon over swaths: lines from the start's outward, the nearer side first.
+
+    A graph of both orientations gets the nearest swath end next, from the start on.
+    """
+    if g.orientation not in ORIENTATIONS:
+        return _nearest_first(g)
     cols = g.field.cols
     line_of = [(s[0] % cols if g.orientation == "columns" else s[0] // cols) for s in g.swaths]
     r0 = g.field.start % cols if g.orientation == "columns" else g.field.start // cols
@@ -334,6 +394,18 @@ def _construct(g: SwathGraph) -> IntArray:
             best, best_cost = arr, cost
     assert best is not None
     return best
+
+
+def _nearest_first(g: SwathGraph) -> IntArray:
+    """From the start, fly the swath whose end is nearest, from that end; repeat."""
+    ends = [g.start_end]
+    todo = np.arange(2 * g.n_swaths, dtype=np.int64)
+    while todo.size:
+        d = g.join_s(np.full(todo.size, ends[-1]), todo)
+        entry = int(todo[int(np.argmin(d))])
+        ends += [entry, entry ^ 1]
+        todo = todo[todo // 2 != entry // 2]
+    return np.asarray(ends, dtype=np.int64)
 
 
 def window_qubo(
@@ -475,45 +547,69 @@ def plan_swaths(
     time_limit_s: float,
     seed: int = 0,
     settings: SwathSettings | None = None,
+    mixed: bool = False,
 ) -> tuple[tuple[int, ...], dict[str, Any]]:
     """Plan an open tour of ``field`` from its start by swath QUBOs; returns (cells, info).
 
-    ``time_limit_s`` is the wall-clock budget of the whole call.
+    ``time_limit_s`` is the wall-clock budget of the whole call. ``mixed``: also the graphs of
+    both orientations (:func:`mixed_graphs`): every graph gets an equal share of half the
+    budget, then the one of least model time the rest.
     """
     s = settings or SwathSettings()
     t0 = time.perf_counter()
     deadline = t0 + float(time_limit_s)
     legs: dict[tuple[int, int], float] = {}
     graphs = [swath_graph(field, o, legs) for o in ORIENTATIONS]
+    if mixed:
+        graphs += mixed_graphs(field, legs)
     built = [_construct(g) for g in graphs]
     built_s = [g.cost_s(e) for g, e in zip(graphs, built, strict=True)]
-    order = np.argsort(built_s, kind="stable").tolist()
-    close = built_s[order[1]] <= (1.0 + s.share_within) * built_s[order[0]]
-    searched = order if close else order[:1]
     stats = _Stats()
     results: list[dict[str, Any]] = []
-    for rank, idx in enumerate(searched):
+
+    def search(idx: int, ends: IntArray, until: float) -> dict[str, Any]:
         g = graphs[idx]
-        left = deadline - time.perf_counter()
-        share = left if rank == len(searched) - 1 else left * 0.6
         run = _Search(g, solver, s, int(seed), stats)
-        ends = _search(run, built[idx].copy(), time.perf_counter() + share)
+        ends = _search(run, ends.copy(), until)
         cells = g.tour(ends)
-        results.append(
-            {
-                "orientation": g.orientation,
-                "swaths": g.n_swaths,
-                "construct_cost_s": built_s[idx],
-                "final_cost_s": g.cost_s(ends),
-                "flight_time_s": tour_time_s(field, cells),
-                "rounds": run.rounds,
-                "improved": run.improved,
-                "gain_s": run.gain_s,
-                "cells": cells,
-            }
+        return {
+            "orientation": g.orientation,
+            "swaths": g.n_swaths,
+            "construct_cost_s": built_s[idx],
+            "final_cost_s": g.cost_s(ends),
+            "flight_time_s": tour_time_s(field, cells),
+            "rounds": run.rounds,
+            "improved": run.improved,
+            "gain_s": run.gain_s,
+            "cells": cells,
+            "ends": ends,
+            "graph": idx,
+        }
+
+    if mixed:
+        first = (deadline - time.perf_counter()) * 0.5 / len(graphs)
+        for idx in range(len(graphs)):
+            results.append(search(idx, built[idx], time.perf_counter() + first))
+        lead = min(results, key=lambda r: r["final_cost_s"])
+        more = search(lead["graph"], lead["ends"], deadline)
+        more.update(
+            rounds=more["rounds"] + lead["rounds"],
+            improved=more["improved"] + lead["improved"],
+            gain_s=more["gain_s"] + lead["gain_s"],
+            construct_cost_s=lead["construct_cost_s"],
         )
+        results.append(more)
+    else:
+        order = np.argsort(built_s, kind="stable").tolist()
+        close = built_s[order[1]] <= (1.0 + s.share_within) * built_s[order[0]]
+        searched = order if close else order[:1]
+        for rank, idx in enumerate(searched):
+            left = deadline - time.perf_counter()
+            share = left if rank == len(searched) - 1 else left * 0.6
+            results.append(search(idx, built[idx], time.perf_counter() + share))
     best = min(results, key=lambda r: r["flight_time_s"])
     wall = time.perf_counter() - t0
+    hidden = ("cells", "ends", "graph")
     info: dict[str, Any] = {
         "method": "swaths",
         "solver": solver.name,
@@ -524,8 +620,9 @@ def plan_swaths(
         "window_rounds": best["rounds"],
         "window_improved": best["improved"],
         "window_gain_s": best["gain_s"],
-        "orientations": [{k: v for k, v in r.items() if k != "cells"} for r in results],
-        "constructions_s": dict(zip(ORIENTATIONS, built_s, strict=True)),
+        "orientations": [{k: v for k, v in r.items() if k not in hidden} for r in results],
+        "graphs": len(graphs),
+        "constructions_s": dict(zip(ORIENTATIONS, built_s[:2], strict=True)),
         "subproblems": stats.as_dict(wall),
         "settings": asdict(s),
     }

@@ -48,6 +48,9 @@ DIRECT_MAX_TARGETS = 100
 #: (:mod:`planners.decompose.turns`; 16 targets: 43,875 dense triples, 910 non-zero on a 4x4).
 TURN_DIRECT_MAX_TARGETS = 16
 TURN_REPLICAS = 32
+#: Under stop-and-turn, fields up to this many targets also get the swath graphs of both
+#: orientations (rows one side of a cut, columns the other; docs/turns.md).
+MIXED_MAX_TARGETS = 150
 #: Under stop-and-turn on small fields, the share of the budget the swath QUBO gets beside the
 #: turn model (a direct QUBO of at most ``(2 S) ** 2`` variables; its rounds take ~0.01 s).
 SWATH_SHARE = 0.2
@@ -244,6 +247,7 @@ class QuboPlanner:
             solver,
             time_limit_s=max(1e-3, 0.95 * budget - watch.wall_s),
             seed=0 if seed is None else seed,
+            mixed=field.n_targets <= MIXED_MAX_TARGETS,
         )
         info.update(
             objective=OBJECTIVE_SWATHS,
@@ -459,7 +463,7 @@ class QuboPlanner:
         if left < 0.01:
             return {"tour": None, "skipped": "no time left"}
         tour, sinfo = plan_swaths(
-            field, self._decompose_solver(backend), time_limit_s=left, seed=seed or 0
+            field, self._decompose_solver(backend), time_limit_s=left, seed=seed or 0, mixed=True
         )
         return {
             "tour": tour,
