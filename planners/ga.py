@@ -367,7 +367,6 @@ class GAPlanner:
         if self.operators == "gx":
             _warm_kernels()
 
-
     @property
     def params(self) -> dict[str, Any]:
         """The effective settings, JSON-serialisable."""

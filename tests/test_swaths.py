@@ -15,7 +15,9 @@ from agri_gym.generators import realistic_field
 from agri_gym.motion import leg_times_s, tour_time_s
 from planners.decompose.solvers import order_costs
 from planners.decompose.swaths import (
+    SwathGraph,
     SwathSettings,
+    mixed_graphs,
     plan_swaths,
     swath_graph,
     window_qubo,
@@ -84,8 +86,13 @@ def swath_tours(draw: st.DrawFn) -> tuple[Field, str, np.ndarray]:
         )
     )
     f = realistic_field(np.random.default_rng(seed), rows, cols).with_drone(drone)
-    orientation = draw(st.sampled_from(["rows", "columns"]))
-    g = swath_graph(f, orientation)
+    orientation = draw(st.sampled_from(["rows", "columns", "mixed"]))
+    if orientation == "mixed":
+        mixed = mixed_graphs(f)
+        g = mixed[draw(st.integers(0, len(mixed) - 1))]
+        orientation = g.orientation
+    else:
+        g = swath_graph(f, orientation)
     order = draw(st.permutations(range(g.n_swaths)))
     flips = draw(st.lists(st.booleans(), min_size=g.n_swaths, max_size=g.n_swaths))
     ends = [g.start_end]
@@ -94,13 +101,19 @@ def swath_tours(draw: st.DrawFn) -> tuple[Field, str, np.ndarray]:
     return f, orientation, np.asarray(ends)
 
 
+def _graph(f: Field, orientation: str) -> SwathGraph:
+    if orientation in ("rows", "columns"):
+        return swath_graph(f, orientation)
+    return next(g for g in mixed_graphs(f) if g.orientation == orientation)
+
+
 @settings(max_examples=40, deadline=None)
 @given(swath_tours())
 def test_model_time_is_the_flight_time_when_every_swath_end_is_a_stop(
     case: tuple[Field, str, np.ndarray],
 ) -> None:
     f, orientation, ends = case
-    g = swath_graph(f, orientation)
+    g = _graph(f, orientation)
     tour = g.tour(ends)
     score = score_tour(f, tour)
     assert score.valid  # every target once, start first
@@ -117,7 +130,7 @@ def test_window_energy_plus_bonds_is_the_model_time(
     case: tuple[Field, str, np.ndarray], seed: int
 ) -> None:
     f, orientation, ends = case
-    g = swath_graph(f, orientation)
+    g = _graph(f, orientation)
     if g.n_swaths < 2:
         return
     items = ends[1:]
@@ -144,7 +157,7 @@ def test_the_window_optimum_keeps_every_swath_whole(
     import itertools
 
     f, orientation, ends = case
-    g = swath_graph(f, orientation)
+    g = _graph(f, orientation)
     if g.n_swaths < 3:
         return
     rng = np.random.default_rng(seed)
@@ -252,3 +265,41 @@ def test_stop_and_turn_missions_route_the_swath_tour_and_split_it(name: str) -> 
     assert score.valid and score.sorties > 1
     assert res.info["method"].startswith("swath tour")
     assert "route first" in res.info["limits"]
+
+
+def test_mixed_graphs_cover_every_target_once_with_rows_one_side_columns_the_other() -> None:
+    f = realistic_field(np.random.default_rng(4), 6, 7).with_drone(TURNS)
+    graphs = mixed_graphs(f)
+    assert len(graphs) == 2 * (6 - 1 + 7 - 1)
+    want = sorted(int(c) for c in f.targets if c != f.start)
+    for g in graphs:
+        assert sorted(c for sw in g.swaths for c in sw) == want
+        for sw, ax in zip(g.swaths, g.axis.tolist(), strict=True):
+            lines = {f.rc(c)[0] if ax == 0 else f.rc(c)[1] for c in sw}
+            assert len(lines) == 1
+    labels = {g.orientation for g in graphs}
+    assert "rows|columns@c3" in labels and "columns|rows@r2" in labels
+    with pytest.raises(ValueError, match="axis_grid"):
+        swath_graph(f, "x", axis_grid=np.full((6, 6), 0))
+
+
+def test_both_orientations_fly_the_barn_as_fast_as_the_ga_found() -> None:
+    from planners.decompose import EngineSolver
+
+    # irregular_suite's barn-7x7: rows on one side, columns on the other is what pays
+    barn = Field.from_ascii(
+        """
+        .......
+        .###...
+        .###...
+        ...S...
+        ----...
+        .....#.
+        .......
+        """
+    ).with_drone(TURNS)
+    pure, _ = plan_swaths(barn, EngineSolver(), time_limit_s=1.0, seed=0)
+    mixed, info = plan_swaths(barn, EngineSolver(), time_limit_s=2.0, seed=0, mixed=True)
+    t_pure, t_mixed = score_tour(barn, pure).flight_time_s, score_tour(barn, mixed).flight_time_s
+    assert score_tour(barn, mixed).valid and info["graphs"] == 2 + 2 * (6 + 6)
+    assert t_mixed < t_pure - 5.0  # 66.1 s one way round, 56.7 s mixed (docs/turns.md)

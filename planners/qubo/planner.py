@@ -160,6 +160,14 @@ class QuboPlanner:
         self.decompose = dict(decompose or {})
         self.polish = polish
         self._decompose_settings()  # a bad setting fails here, not at the first plan()
+        self.warmup_s = 0.0
+        if _resolve_backend(backend, token) == "local":
+            from planners.engine import warmup
+
+            # The engine's numba kernels load once per process (about 1 s; the first compile
+            # on a machine takes tens of seconds): here, so that no plan() budget pays for it
+            # (a cold first 2 s plan() took 10.5 s).
+            self.warmup_s = warmup("all")
 
     def _client(self, backend: str, limit_s: float, seed: int | None) -> Any:
         if backend == "local":
