@@ -168,3 +168,28 @@ def test_time_limit_is_honoured(n: int, limit: float) -> None:
         r = planner.plan(field, seed=0, time_limit_s=limit)
         assert r.wall_time_s <= 1.1 * limit, (name, r.wall_time_s)
         assert score_tour(field, r.tour).valid
+
+
+def test_a_loop_leaves_through_half_the_start_tile_and_comes_home_through_the_rest() -> None:
+    """A closed 10x10 from the corner: the start alone, its tile-mates in two halves.
+
+    With the start's tile flown first and whole, the loop ended a tile away from home (one
+    25 m leg back: 104.0 s); with it split, the loop comes home from the start's own tile.
+    """
+    from planners.decompose import EngineSolver, decompose
+    from planners.decompose.core import _isolate, _levels
+
+    field = Field.rectangle(10, 10)
+    parents = _isolate(field, _levels(field, 5, 25), 0)
+    # level 0: the start alone; its 24 tile-mates in two groups of 12
+    sizes = np.bincount(parents[0])
+    assert sizes[parents[0][0]] == 1
+    mates = np.flatnonzero(np.isin(parents[0], np.unique(parents[0][[1, 10, 11]])))
+    assert sorted(np.bincount(parents[0][mates]).tolist())[-2:] == [12, 12]
+    for seed in (0, 1):
+        cells, info = decompose(field, EngineSolver(), time_limit_s=0.5, seed=seed, closed=True)
+        last = cells[-1]
+        assert abs(last // 10) + abs(last % 10) <= 2  # home is a cell or two away, not five
+        assert info["final_cost_s"] < 102.0
+        # the windows never lengthen the loop (a pair window once moved its last cell away)
+        assert info["final_cost_s"] <= info["construct_cost_s"] + 1e-9

@@ -183,6 +183,46 @@ def _levels(field: Field, tile: int, block_size: int) -> list[IntArray]:
     return parents
 
 
+def _isolate(field: Field, parents: list[IntArray], item: int) -> list[IntArray]:
+    """The levels for a loop: the start alone at every level, its group-mates in two halves.
+
+    A loop leaves the start and must end next to it, so the start's group cannot be flown
+    first and whole (the loop would end a tile away: 5 s on a 10x10 field). At every level
+    the start becomes a group of its own, and the rest of its group is cut in two halves
+    around it (by bearing from the start, cut where the bearings leave their widest gap, the
+    side with nothing), so that the loop can leave through one half and come home through the
+    other.
+    """
+    cells = np.asarray(field.targets, dtype=np.int64)
+    cent = np.stack([cells % field.cols, cells // field.cols], axis=1).astype(np.float64)
+    weight = np.ones(cells.size)
+    out: list[IntArray] = []
+    for parent in parents:
+        parent = parent.copy()
+        mates = np.flatnonzero(parent == parent[item])
+        mates = mates[mates != item]
+        top = int(parent.max())
+        parent[item] = top + 1
+        if mates.size >= 2:
+            d = cent[mates] - cent[item]
+            bearing = np.arctan2(d[:, 1], d[:, 0])
+            order = np.argsort(bearing)
+            gaps = np.diff(np.concatenate([bearing[order], bearing[order[:1]] + 2 * np.pi]))
+            first = (int(np.argmax(gaps)) + 1) % order.size
+            around = np.roll(order, -first)
+            parent[mates[around[around.size // 2 :]]] = top + 2
+        _, parent = np.unique(parent, return_inverse=True)
+        parent = parent.astype(np.int64)
+        out.append(parent)
+        g = int(parent.max()) + 1
+        sums = np.zeros((g, 2))
+        np.add.at(sums, parent, cent * weight[:, None])
+        wsum = np.bincount(parent, weights=weight, minlength=g).astype(np.float64)
+        cent, weight = sums / wsum[:, None], wsum
+        item = int(parent[item])
+    return out
+
+
 def _centroids(field: Field, parents: list[IntArray]) -> list[NDArray[np.float64]]:
     """Centre (metres) of every item at every level (level 0: the cell centres)."""
     cells = np.asarray(field.targets, dtype=np.int64)
@@ -280,6 +320,8 @@ def _construct(run: _Run, closed: bool = False) -> IntArray:
     s = run.settings
     start = int(field.target_position[field.start])
     parents = _levels(field, s.tile, s.block_size)
+    if closed:
+        parents = _isolate(field, parents, start)
     cents = _centroids(field, parents)
     speed = float(field.drone.speed_mps)
     n_levels = len(parents)
@@ -458,7 +500,7 @@ def _windows(
 
             if closed:
                 # the pair round works on the open part, which holds every target once
-                head, record = pair_round(run, tour[:-1], s.pair_segment, limit)
+                head, record = pair_round(run, tour[:-1], s.pair_segment, limit, fixed_end=True)
                 tour = np.append(head, tour[-1])
             else:
                 tour, record = pair_round(run, tour, s.pair_segment, limit)

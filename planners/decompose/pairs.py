@@ -60,9 +60,13 @@ def _window_costs(
 
 
 def pair_round(
-    run: _Run, tour: IntArray, s: int, limit_s: float
+    run: _Run, tour: IntArray, s: int, limit_s: float, fixed_end: bool = False
 ) -> tuple[IntArray, dict[str, Any]]:
-    """One round of two-segment windows; returns the new tour and the round's record."""
+    """One round of two-segment windows; returns the new tour and the round's record.
+
+    ``fixed_end``: the tour's last cell stays last (a loop's open part: the leg home from it
+    is not in these windows' costs, so no window may move it).
+    """
     n = tour.size
     tour = tour.copy()
     record: dict[str, Any] = {"k": f"2x{s}", "windows": 0, "improved": 0, "gain_s": 0.0}
@@ -83,7 +87,7 @@ def pair_round(
             if q <= p + s or q >= n:
                 continue
             qe = min(q + s, n)
-            if taken[p - 1 : qe + 1].any():
+            if (fixed_end and qe >= n) or taken[p - 1 : qe + 1].any():
                 continue
             sub, bc, qe = _window_costs(run, tour, p, q, s)
             taken[p - 1 : qe + 1] = True
