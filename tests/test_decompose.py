@@ -193,3 +193,17 @@ def test_a_loop_leaves_through_half_the_start_tile_and_comes_home_through_the_re
         assert info["final_cost_s"] < 102.0
         # the windows never lengthen the loop (a pair window once moved its last cell away)
         assert info["final_cost_s"] <= info["construct_cost_s"] + 1e-9
+
+
+def test_the_start_is_alone_at_every_level_of_a_loop() -> None:
+    from planners.decompose.core import _isolate, _levels
+
+    field = Field.rectangle(20, 20, start=(0, 7))
+    levels = _levels(field, 3, 9)
+    assert len(levels) >= 2  # the split must carry to the levels above
+    parents = _isolate(field, levels, int(field.target_position[field.start]))
+    item, size = int(field.target_position[field.start]), field.n_targets
+    for parent in parents:
+        assert parent.size == size  # every item of this level has a parent
+        assert np.sum(parent == parent[item]) == 1  # the start's item alone
+        item, size = int(parent[item]), int(parent.max()) + 1

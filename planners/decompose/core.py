@@ -197,9 +197,13 @@ def _isolate(field: Field, parents: list[IntArray], item: int) -> list[IntArray]
     cent = np.stack([cells % field.cols, cells // field.cols], axis=1).astype(np.float64)
     weight = np.ones(cells.size)
     out: list[IntArray] = []
-    for parent in parents:
-        parent = parent.copy()
-        mates = np.flatnonzero(parent == parent[item])
+    # the original id of every item of this level (the split adds items the next level's
+    # parents do not know; they belong where the group they came from did)
+    original: IntArray | None = None
+    for parent0 in parents:
+        parent = (parent0 if original is None else parent0[original]).copy()
+        group = int(parent[item])
+        mates = np.flatnonzero(parent == group)
         mates = mates[mates != item]
         top = int(parent.max())
         parent[item] = top + 1
@@ -211,8 +215,9 @@ def _isolate(field: Field, parents: list[IntArray], item: int) -> list[IntArray]
             first = (int(np.argmax(gaps)) + 1) % order.size
             around = np.roll(order, -first)
             parent[mates[around[around.size // 2 :]]] = top + 2
-        _, parent = np.unique(parent, return_inverse=True)
+        uniq, parent = np.unique(parent, return_inverse=True)
         parent = parent.astype(np.int64)
+        original = np.where(uniq > top, group, uniq).astype(np.int64)
         out.append(parent)
         g = int(parent.max()) + 1
         sums = np.zeros((g, 2))
