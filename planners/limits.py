@@ -16,7 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from agri_gym import Field
-from planners.base import Planner, PlanResult, check_time_limit
+from planners.base import Planner, PlanResult, Stopwatch, check_time_limit
 
 __all__ = ["route_first_split_second", "with_limits"]
 
@@ -54,6 +54,30 @@ def route_first_split_second(
     else:
         info["feasible"] = False
     return PlanResult(tour, time.perf_counter() - t0, result.solver_time_s, result.planner, info)
+
+
+def swath_tour_then_split(
+    plan_open: Callable[..., PlanResult],
+    field: Field,
+    *,
+    seed: int | None,
+    budget_s: float,
+    watch: Stopwatch,
+    solver: str,
+) -> PlanResult:
+    """Stop-and-turn missions at scale (``qubo``, ``sa``): the swath tour first, then the split.
+
+    ``plan_open`` plans the field with its limits lifted, over swaths
+    (:mod:`planners.decompose.swaths`). The sweep's loops come from the distance decomposition,
+    and under stop-and-turn their turns cost about twice the mission time (docs/missions.md).
+    ``watch`` started with the ``plan()`` call, so the budget left is what that call has left.
+    """
+    left = max(0.05, budget_s - watch.wall_s)
+    result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=left)
+    method = f"swath tour (planners.decompose.swaths, {solver}), then planners.split"
+    return dataclasses.replace(
+        result, wall_time_s=watch.wall_s, info={**result.info, "method": method}
+    )
 
 
 def _split_plan(base_plan: Any) -> Any:

@@ -341,13 +341,10 @@ class SAPlanner:
         import dwave.samplers  # noqa: F401  (its first import, ~1.5 s, before the split)
 
         if field.drone.motion == "stop-and-turn":
-            # as in qubo: the swath tour split beats the distance loops' sweep ~2x there
-            result = route_first_split_second(
-                plan_open, field, seed=seed, time_limit_s=max(0.05, budget - watch.wall_s)
-            )
-            method = "swath tour (planners.decompose.swaths, dwave SA), then planners.split"
-            return dataclasses.replace(
-                result, wall_time_s=watch.wall_s, info={**result.info, "method": method}
+            from planners.limits import swath_tour_then_split
+
+            return swath_tour_then_split(
+                plan_open, field, seed=seed, budget_s=budget, watch=watch, solver="dwave SA"
             )
         settings = make_settings({**SA_DECOMPOSE, **self.decompose})
         solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)

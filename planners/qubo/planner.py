@@ -339,7 +339,11 @@ class QuboPlanner:
             return QuboPlanner.plan(self, fld, **kwargs)
 
         if field.drone.motion == "stop-and-turn":
-            return _swaths_then_split(plan_open, field, seed, budget, watch)
+            from planners.limits import swath_tour_then_split
+
+            return swath_tour_then_split(
+                plan_open, field, seed=seed, budget_s=budget, watch=watch, solver="the engine"
+            )
         info = {
             "method": "sweep sectors, each a loop by the QUBO decomposition, then planners.split",
             "limits": "cluster first (sweep sectors of equal dose), route each sector as a loop "
@@ -630,26 +634,6 @@ class QuboPlanner:
         from planners.decompose import make_settings
 
         return make_settings(self.decompose, self.polish)
-
-
-def _swaths_then_split(
-    plan_open: Any, field: Field, seed: int | None, budget_s: float, watch: Stopwatch
-) -> PlanResult:
-    """Stop-and-turn missions at scale: the swath tour (route first), :func:`planners.split`.
-
-    The sweep's loops come from the distance decomposition, whose many turns cost ~2x the
-    mission time under stop-and-turn (docs/turns.md); the open swath tour split optimally
-    under the motion model beat it on every field of the missions suite.
-    """
-    from planners.limits import route_first_split_second
-
-    left = max(0.05, budget_s - watch.wall_s)
-    result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=left)
-    info = {
-        **result.info,
-        "method": "swath tour (planners.decompose.swaths), then planners.split",
-    }
-    return dataclasses.replace(result, wall_time_s=watch.wall_s, info=info)
 
 
 #: Seconds per QUBO term that Amplify's model conversion and the client's own conversion take
