@@ -128,6 +128,7 @@ class SwathGraph:
             rows left of column 4, columns from it on).
         swaths: each swath's target cells, in line order.
         axis: each swath's axis (0 along a row, 1 along a column).
+        length_m: each swath's length, first cell centre to last.
         run_s: each swath flown whole as one run, rest to rest.
         end_cell: the cell of every end (``2 S + 1`` entries, the start last).
     """
@@ -138,7 +139,7 @@ class SwathGraph:
     run_s: FloatArray
     end_cell: IntArray
     axis: IntArray
-    _length_m: FloatArray
+    length_m: FloatArray
     _legs: dict[tuple[int, int], float] = dataclass_field(
         default_factory=dict, repr=False, compare=False
     )
@@ -179,18 +180,18 @@ class SwathGraph:
         out[:] = vals[inverse]
         return out
 
-    def pair_s(self, a: IntArray, b: IntArray, bond_s: float | None = None) -> FloatArray:
-        """Pair cost: a join, or between a swath's two ends its ``run_s`` or ``-bond_s``.
+    def pair_s(self, a: IntArray, b: IntArray) -> FloatArray:
+        """The model's pair cost: a join, or a swath's ``run_s`` between its two ends.
 
-        Without ``bond_s`` it is the model's time; with it, the QUBO's (every whole-swath order
-        pays every run, so the runs are a constant and the bond alone holds a swath together).
+        (:func:`window_qubo` puts the bond in place of the runs: every whole-swath order pays
+        every run, so they are a constant.)
         """
         a = np.asarray(a, dtype=np.int64).ravel()
         b = np.asarray(b, dtype=np.int64).ravel()
         out = self.join_s(a, b)
         s = self.start_end
         same = (a // 2 == b // 2) & (a != b) & (a < s) & (b < s)
-        out[same] = self.run_s[a[same] // 2] if bond_s is None else -bond_s
+        out[same] = self.run_s[a[same] // 2]
         self._straight_on(a, b, out, ~same & (a != b))
         return out
 
@@ -234,7 +235,7 @@ class SwathGraph:
 
         merge_a = (a < s) & along(ax_a, sign_a)
         merge_b = (b < s) & along(ax_b, sign_b)
-        length = self.run_length_m
+        length = self.length_m
         la = np.where(merge_a, length[np.minimum(a, s - 1) // 2], 0.0)
         lb = np.where(merge_b, length[np.minimum(b, s - 1) // 2], 0.0)
         use = straight & ((la > 0) | (lb > 0))
@@ -247,11 +248,6 @@ class SwathGraph:
 
         la, lb, g = la[use], lb[use], gap[use]
         out[cand[use]] = t(la + g + lb) - t(la) - t(lb)
-
-    @property
-    def run_length_m(self) -> FloatArray:
-        """Each swath's length in metres (first cell centre to last)."""
-        return self._length_m
 
     def cost_s(self, ends: IntArray) -> float:
         """Model time of a sequence of ends (pairs flown as swaths, the rest as joins)."""
@@ -424,16 +420,16 @@ def window_qubo(
     """
     items = np.asarray(items, dtype=np.int64)
     m = items.size
-    joins = [g.join_s(np.repeat(items, m), np.tile(items, m))]
-    if head >= 0:
-        joins.append(g.join_s(np.full(m, head), items))
-    if tail >= 0:
-        joins.append(g.join_s(items, np.full(m, tail)))
-    bond_s = max(bond * float(np.concatenate(joins).max(initial=0.0)), 1.0)
-    mat = g.pair_s(np.repeat(items, m), np.tile(items, m), bond_s).reshape(m, m)
+    # one pass over the pairs: the model's costs, then the bond in place of each swath's run
+    mat = g.pair_s(np.repeat(items, m), np.tile(items, m)).reshape(m, m)
+    first = g.pair_s(np.full(m, head), items) if head >= 0 else np.zeros(m)
+    last = g.pair_s(items, np.full(m, tail)) if tail >= 0 else np.zeros(m)
+    same = items[:, None] // 2 == items[None, :] // 2
+    joins = mat[~same]
+    longest = max(float(joins.max(initial=0.0)), float(first.max()), float(last.max()))
+    bond_s = max(bond * longest, 1.0)
+    mat[same] = -bond_s
     np.fill_diagonal(mat, 0.0)
-    first = g.pair_s(np.full(m, head), items, bond_s) if head >= 0 else np.zeros(m)
-    last = g.pair_s(items, np.full(m, tail), bond_s) if tail >= 0 else np.zeros(m)
     return BlockCosts(mat, first, last), bond_s
 
 
