@@ -280,6 +280,12 @@ BIG_CROPS = (17, 25, 13, 41)
 SAMPLE_TEMPERATURE = 0.5
 
 
+def _check_crop(crop: object) -> int:
+    if isinstance(crop, bool) or not isinstance(crop, int) or crop < 3 or crop % 2 == 0:
+        raise ValueError(f"crop must be an odd int >= 3, got {crop!r}")
+    return crop
+
+
 def cell_logits(model: Any, obs: np.ndarray) -> np.ndarray:
     """The policy's per-cell logits on an observation of *any* ``(6, H, W)`` shape.
 
@@ -333,8 +339,7 @@ def crop_rollout(
     """
     import time
 
-    if isinstance(crop, bool) or not isinstance(crop, int) or crop < 3 or crop % 2 == 0:
-        raise ValueError(f"crop must be an odd int >= 3, got {crop!r}")
+    _check_crop(crop)
     rows, cols, w = field.rows, field.cols, field.cell_width_m
     speed = field.drone.speed_mps
     kinds = np.asarray(field.kind_grid)
@@ -444,9 +449,7 @@ class RLPlanner:
         ):
             raise ValueError(f"threads must be None or a positive int, got {threads!r}")
         self.threads = threads
-        if isinstance(crop, bool) or not isinstance(crop, int) or crop < 3 or crop % 2 == 0:
-            raise ValueError(f"crop must be an odd int >= 3, got {crop!r}")
-        self.crop = crop
+        self.crop = _check_crop(crop)
         self.model = load_model(self.weights, self.device)
         self.canvas = model_canvas(self.model)
         meta_path = self.weights.with_suffix(".json")
@@ -503,11 +506,8 @@ class RLPlanner:
             value = tour_time_s(field, cand)
             if value < best_s:
                 best, best_s = cand, value
-                label = (
-                    f"sampled (T={SAMPLE_TEMPERATURE}), crop {crop}"
-                    if sampled
-                    else (f"greedy, crop {crop}")
-                )
+                kind = f"sampled (T={SAMPLE_TEMPERATURE})" if sampled else "greedy"
+                label = f"{kind}, crop {crop}"
         return best, {**extra, "rollouts": rollouts, "best": label}
 
     def plan(

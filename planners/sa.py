@@ -379,18 +379,17 @@ class SAPlanner:
         turns = isinstance(field, Field) and field.drone.motion == "stop-and-turn"
         if turns and field.n_targets > SWATH_MIN_TARGETS and self.sampler == "sa":
             return self._plan_swaths(field, seed, time_limit_s)
-        small_turns = turns and self.sampler == "sa" and isinstance(field, Field)
-        small_turns = small_turns and field.n_targets > 2
-        limit = check_time_limit(time_limit_s, self.time_limit_s)
-        inner = None if limit is None or not small_turns else (1.0 - SWATH_SHARE) * limit
-        result = self._plan(field, seed=seed, time_limit_s=inner if small_turns else time_limit_s)
         objective = "distance/speed proxy (travel_time_matrix QUBO)"
-        if not turns:
-            return dataclasses.replace(result, info={**result.info, "objective": objective})
-        if not small_turns:
+        if turns and self.sampler == "sa" and field.n_targets > 2:
+            # the distance QUBO in most of the budget, the swath QUBO in the rest
+            limit = check_time_limit(time_limit_s, self.time_limit_s)
+            inner = None if limit is None else (1.0 - SWATH_SHARE) * limit
+            result = self._plan(field, seed=seed, time_limit_s=inner)
+            return self._with_swath_candidate(field, seed, limit, result)
+        result = self._plan(field, seed=seed, time_limit_s=time_limit_s)
+        if turns:
             objective += " (the field says stop-and-turn; the turn terms are not given to SA)"
-            return dataclasses.replace(result, info={**result.info, "objective": objective})
-        return self._with_swath_candidate(field, seed, limit, result)
+        return dataclasses.replace(result, info={**result.info, "objective": objective})
 
     def _with_swath_candidate(
         self, field: Field, seed: int | None, limit: float | None, result: PlanResult
