@@ -390,8 +390,9 @@ class QuboPlanner:
         if backend == "local":
             from planners.engine import warmup
 
-            # kernel loading, once per process: counts against the budget, as in the
-            # decomposition (the call's wall time is the contract)
+            # a no-op after __init__ (which loads the kernels); only if the backend resolved
+            # otherwise then does it load here, inside the budget (the call's wall time is
+            # the contract)
             warm_s = warmup("all")
         limit = _limit(time_limit_s, self.time_limit_s)
         tq = build_turn_qubo(field)
@@ -626,7 +627,7 @@ class QuboPlanner:
         if backend == "local":
             from planners.engine import warmup
 
-            warmup("dense")  # kernel loading counts against the budget, before it is split
+            warmup("dense")  # a no-op after __init__; else counted before the budget is split
             return EngineSolver(num_replicas=self.num_replicas, device=self.device)
         return AmplifySolver(lambda lim, sd: self._client(backend, lim, sd))
 
