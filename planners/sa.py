@@ -274,8 +274,14 @@ class SAPlanner:
         self.decompose = dict(decompose or {})
         make_settings(self.decompose)  # fail at construction on a bad setting
 
+    def _sub_solver(self) -> Any:
+        """Dwave SA for batched sub-QUBOs: ``num_reads`` per call, capped at 8."""
+        from planners.decompose import DwaveSASolver
+
+        return DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
+
     def _plan_decomposed(self, field: Field, seed: int | None, limit: float | None) -> PlanResult:
-        from planners.decompose import DwaveSASolver, decompose, default_budget_s, make_settings
+        from planners.decompose import decompose, default_budget_s, make_settings
 
         watch = Stopwatch()
         budget = limit if limit is not None else default_budget_s(field.n_targets)
@@ -286,7 +292,7 @@ class SAPlanner:
         # penalty QUBO rarely returns a feasible permutation of 20+ items in the time a batch
         # gets (measured at 20x20: most 5x5 tiles came back infeasible).
         settings = make_settings({**SA_DECOMPOSE, **self.decompose})
-        solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
+        solver = self._sub_solver()
         tour, info = decompose(
             field,
             solver,
@@ -321,7 +327,7 @@ class SAPlanner:
         ``closed=True``), with SA as the sub-QUBO solver, so the two are compared on the same
         sub-problems; small fields plan the open path and split it.
         """
-        from planners.decompose import DwaveSASolver, default_budget_s, make_settings
+        from planners.decompose import default_budget_s, make_settings
         from planners.limits import route_first_split_second
         from planners.sweep import DecompositionLoops, plan_by_sweep
 
@@ -347,7 +353,7 @@ class SAPlanner:
                 plan_open, field, seed=seed, budget_s=budget, watch=watch, solver="dwave SA"
             )
         settings = make_settings({**SA_DECOMPOSE, **self.decompose})
-        solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
+        solver = self._sub_solver()
         plan_loop = DecompositionLoops(solver, settings, 0 if seed is None else seed)
         info = {
             "method": "sweep sectors, each a loop by the decomposition with dwave SA, then split",
@@ -401,12 +407,11 @@ class SAPlanner:
         :func:`agri_gym.motion.tour_time_s` is kept (``info["chosen"]``).
         """
         from agri_gym.motion import tour_time_s
-        from planners.decompose import DwaveSASolver
         from planners.decompose.swaths import SwathSettings, plan_swaths
 
         t0 = time.perf_counter()
         share = SWATH_SMALL_S if limit is None else max(0.01, limit - result.wall_time_s)
-        solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
+        solver = self._sub_solver()
         tour, sinfo = plan_swaths(
             field,
             solver,
@@ -445,7 +450,7 @@ class SAPlanner:
         because single-flip SA on a penalty QUBO rarely returns a feasible permutation of
         many more items in the time a round gets.
         """
-        from planners.decompose import DwaveSASolver, default_budget_s
+        from planners.decompose import default_budget_s
         from planners.decompose.swaths import SwathSettings, plan_swaths
 
         watch = Stopwatch()
@@ -454,7 +459,7 @@ class SAPlanner:
         budget = limit if limit is not None else default_budget_s(field.n_targets)
         import dwave.samplers  # noqa: F401  (its first import, ~1.5 s, before the split)
 
-        solver = DwaveSASolver(num_reads=min(self.num_reads, 8), num_sweeps=self.num_sweeps)
+        solver = self._sub_solver()
         settings = SwathSettings(**SA_SWATHS)
         tour, info = plan_swaths(
             field,
