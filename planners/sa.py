@@ -47,7 +47,14 @@ __all__ = ["SAMPLERS", "Reads", "SAPlanner", "anneal_reads", "default_beta_range
 
 SAMPLERS = ("sa", "tabu")
 #: The decomposition settings ``sa`` uses unless told otherwise.
-SA_DECOMPOSE = {"tile": 3, "block_size": 9, "window": 8, "max_window": 12}
+SA_DECOMPOSE = {
+    "tile": 3,
+    "block_size": 9,
+    "window": 8,
+    "max_window": 12,
+    "region": 8,
+    "region_items": 12,
+}
 
 
 def _positive_int(value: object, name: str) -> int:

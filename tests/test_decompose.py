@@ -116,7 +116,9 @@ def test_decompose_tour_is_valid_and_windows_never_worsen(solver) -> None:  # ty
     assert info["final_cost_s"] == pytest.approx(score.flight_time_s)
     for key in ("calls", "subproblems", "vars_per_qubo_max", "solver_s", "rest_s", "stages"):
         assert key in info["subproblems"]
-    assert info["subproblems"]["vars_per_qubo_max"] <= 25 * 25
+    settings = DecomposeSettings()
+    most = max(settings.block_size, settings.max_window, settings.region_items)
+    assert info["subproblems"]["vars_per_qubo_max"] <= most**2
     assert info["subproblems"]["subproblems"] >= 2
     for r in info["rounds"]:
         assert r["gain_s"] >= 0.0
@@ -129,6 +131,12 @@ def test_settings_are_checked() -> None:
         planners.make("qubo", decompose={"tiles": 3})
     with pytest.raises(ValueError, match="window"):
         DecomposeSettings(window=1)
+    with pytest.raises(ValueError, match="schedule"):
+        DecomposeSettings(schedule="wx")
+    with pytest.raises(ValueError, match="schedule"):
+        DecomposeSettings(schedule="")
+    with pytest.raises(ValueError, match="region_items"):
+        DecomposeSettings(region_items=1)
 
 
 def test_qubo_planner_decomposes_above_its_direct_limit() -> None:

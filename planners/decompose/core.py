@@ -63,6 +63,8 @@ IntArray = NDArray[np.int64]
 
 #: The accepted ``polish`` values: none, or a labelled classical variant.
 POLISHES = (None, "2opt", "local-search")
+#: The letters of ``DecomposeSettings.schedule``: the kinds of window rounds.
+_ROUND_KINDS = {"w": "windows", "r": "regions", "p": "pairs"}
 #: Share of the time left after the construction that ``polish="local-search"`` keeps for itself.
 LOCAL_SEARCH_SHARE = 0.15
 
@@ -80,8 +82,15 @@ class DecomposeSettings:
         construct_share: share of the budget for the construction.
         round_s: longest search of one window round.
         parity: choose tile exits of the chessboard colour a unit-step path needs.
-        pair_segment: length of each segment of a two-segment window (0: none); see
+        pair_segment: length of each segment of a two-segment window; see
             :mod:`planners.decompose.pairs`.
+        region: cells of a region window (the nearest to a defect, wherever the tour flies
+            them); see :mod:`planners.decompose.regions`.
+        region_items: most items of a region window's QUBO (its cells and two per contracted
+            stretch between them); a region is shrunk until it fits.
+        schedule: the kinds of the revision's rounds, in turn: ``w`` consecutive windows,
+            ``r`` region windows, ``p`` two-segment windows (``"wrr"``: one consecutive round,
+            then two region rounds). Under turn terms every round is consecutive.
         polish: ``None``, ``"2opt"`` or ``"local-search"`` (2-opt and or-opt on candidate
             lists, distance costs only); classical, labelled, off by default.
     """
@@ -94,11 +103,23 @@ class DecomposeSettings:
     construct_share: float = 0.3
     round_s: float = 1.0
     pair_segment: int = 5
+    region: int = 24
+    region_items: int = 32
+    schedule: str = "wrr"
     parity: bool = True
     polish: str | None = None
 
     def __post_init__(self) -> None:
-        for name in ("tile", "block_size", "window", "max_window", "window_step"):
+        for name in (
+            "tile",
+            "block_size",
+            "window",
+            "max_window",
+            "window_step",
+            "pair_segment",
+            "region",
+            "region_items",
+        ):
             v = getattr(self, name)
             if (
                 isinstance(v, bool)
@@ -112,6 +133,14 @@ class DecomposeSettings:
             raise ValueError(f"round_s must be positive, got {self.round_s!r}")
         if self.polish not in POLISHES:
             raise ValueError(f"polish must be one of {POLISHES}, got {self.polish!r}")
+        if (
+            not isinstance(self.schedule, str)
+            or not self.schedule
+            or set(self.schedule) - set(_ROUND_KINDS)
+        ):
+            raise ValueError(
+                f"schedule must be a non-empty string of w, r and p, got {self.schedule!r}"
+            )
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-serialisable form."""
@@ -277,6 +306,8 @@ class _Run:
         self.stats = _Stats()
         self.cost = PathCost(field, turn)
         self.overhead_s = 0.0  # the last call's time outside the search
+        # region windows' failures per target (planners.decompose.regions picks centres by it)
+        self.region_fails = np.zeros(int(field.n_targets), dtype=np.int64)
 
     def remaining(self) -> float:
         return self.deadline - time.perf_counter()
@@ -467,6 +498,16 @@ def _cell_width(cent: NDArray[np.float64]) -> float:
     return float(diffs.min()) if diffs.size else 1.0
 
 
+def _round_kind(s: DecomposeSettings, index: int, symmetric: bool) -> str:
+    """What round ``index`` of the revision is: letter ``index`` of ``s.schedule``, cyclically.
+
+    Region and two-segment windows fly a contracted stretch reversed or as it is, so they
+    need a symmetric pair cost and no turn terms: without those every round is consecutive.
+    """
+    kind = _ROUND_KINDS[s.schedule[index % len(s.schedule)]]
+    return kind if symmetric or kind == "windows" else "windows"
+
+
 def _windows(
     run: _Run, tour: IntArray, closed: bool = False
 ) -> tuple[IntArray, list[dict[str, Any]]]:
@@ -508,7 +549,14 @@ def _windows(
                 )
             )
         limit = min(s.round_s, max(0.03, left / 12))
-        if s.pair_segment and run.turn is None and len(rounds) % 2 == 1:
+        kind = _round_kind(s, len(rounds), run.turn is None)
+        if kind == "regions":
+            from planners.decompose.regions import region_round
+
+            tour, record = region_round(run, tour, s.region, s.region_items, limit, closed)
+            rounds.append({**record, "round_s": time.perf_counter() - r0})
+            continue
+        if kind == "pairs":
             from planners.decompose.pairs import pair_round
 
             if closed:
