@@ -9,26 +9,33 @@ child nearest the next group, not its entry), and all groups of a level are solv
 one batched QUBO, each as an open path from its entry to its exit (the last one open-ended).
 At the cell level the pair cost is the exact leg time.
 
-Stage 2, windows (revision). The tour is cut into windows of ``k`` consecutive positions
-separated by one fixed position, so every window has a fixed head and tail that no other
-window moves; all windows of a round are one batched QUBO (disjoint permutation blocks), and a
-window's new order is kept only if it is strictly cheaper, so the tour never gets worse. The
-cut points shift by ``k // 3 + 1`` every round; after a full cycle of shifts with no
-improvement ``k`` grows by ``window_step`` (up to ``max_window``). Every other round is a
-round of two-segment windows (:mod:`planners.decompose.pairs`): two stretches that are
-neighbours in the field but far apart on the tour, the stretch between them contracted into
-one virtual item, so that cells can move between distant tour positions.
+Stage 2, windows (revision). Rounds of three kinds, in the order of ``schedule`` (default
+``"wrr"``), each one batched QUBO of disjoint sub-paths whose new orders are kept only if
+strictly cheaper, so the tour never gets worse:
+
+* ``w``, consecutive windows: the tour cut into windows of ``k`` consecutive positions
+  separated by one fixed position, so every window has a fixed head and tail that no other
+  window moves. The cut points shift by ``k // 3 + 1`` every round; after a full cycle of
+  shifts with no improvement ``k`` grows by ``window_step`` (up to ``max_window``).
+* ``r``, region windows (:mod:`planners.decompose.regions`): the ``region`` cells nearest a
+  defect (a leg longer than a unit step), wherever the tour flies them, with the stretches
+  between them contracted to their two bonded ends, so that a stretch can be flown reversed:
+  2-opt and deeper moves restricted to a region, as one open-path QUBO.
+* ``p``, two-segment windows (:mod:`planners.decompose.pairs`): two stretches that are
+  neighbours in the field but far apart on the tour, the stretch between them contracted into
+  one virtual item (flown as it is).
 
 Why this design: every step is a small permutation QUBO of the paper's form (``k ** 2``
-variables, at most ``block_size ** 2`` = 625 by default, far under Amplify AE's 8,192 free
+variables, at most ``region_items ** 2`` = 1,024 by default, far under Amplify AE's 8,192 free
 limit), so the paper's solver does all the optimisation, and many sub-problems share one call
 (per-call overhead is paid once per level or round, not per sub-problem). Tiles follow the
-grid, so the construction is already close (consecutive cells of a tile are neighbours); the
-windows fix the joins between tiles and the entry/exit choices, which is where the
-construction loses. What they cannot do is reverse a long stretch (a 2-opt move between
-distant positions): that is part of the gap left (measured numbers in docs/qubo_scale.md);
-``polish="2opt"`` (or ``"local-search"``: 2-opt and or-opt, and for missions the search over
-sorties of :mod:`planners.sortie_search`) is the labelled classical variant for comparison.
+grid, so the construction is already close (consecutive cells of a tile are neighbours); what
+it loses is at the joins between tiles (parity defects: diagonal steps, jumps around
+obstacles). Consecutive windows fix the defects that one stretch of the tour can fix alone;
+region windows fix those that need the rows flown before and after, far apart on the tour
+(measured numbers in docs/qubo_scale.md). ``polish="2opt"`` (or ``"local-search"``: 2-opt and
+or-opt, and for missions the search over sorties of :mod:`planners.sortie_search`) is the
+labelled classical variant for comparison.
 
 The path cost is generic: pair costs from :class:`~planners.decompose.subqubo.PathCost` and an
 optional ``turn(a, b, c)`` over three consecutive cells; turn terms go to the QUBOs as degree-3
