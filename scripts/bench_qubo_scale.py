@@ -14,6 +14,7 @@ Every tour is re-scored by ``agri_gym.score_tour``; the gap is to the best refer
     python scripts/bench_qubo_scale.py --sizes 20,50 --sa
     python scripts/bench_qubo_scale.py --sizes 50 --ls      # and the labelled qubo-ls
     python scripts/bench_qubo_scale.py --sizes 100 --limits 100:120
+    python scripts/bench_qubo_scale.py --sizes 50 --seeds 0,1,2,3,4   # mean, worst, goal count
 
 Prints one row per (field, planner) and writes results/qubo_scale.json.
 """
@@ -32,6 +33,8 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_LIMITS = {20: 2.0, 50: 15.0, 100: 120.0}
+#: The issue's gap goals (percent) for qubo at each size.
+GOALS = {20: 0.5, 50: 1.0, 100: 2.0}
 
 
 def _field(name: str) -> Any:
@@ -69,7 +72,8 @@ def _fast_tsp_tour(field: Any, seconds: float) -> tuple[tuple[int, ...], float]:
 
 def child(spec: str) -> dict[str, Any]:
     """Run one planner on one field (in this process); a result row."""
-    name, planner, limit_s = spec.split(":")
+    name, planner, limit_s, *rest = spec.split(":")
+    seed = int(rest[0]) if rest else 0
     # Sets OMP_WAIT_POLICY=passive before the field's geometry kernels start OpenMP: with the
     # default spin-then-sleep policy every engine launch costs milliseconds on a loaded
     # machine, which cut the decomposition's work by half or more here.
@@ -77,7 +81,12 @@ def child(spec: str) -> dict[str, Any]:
 
     field = _field(name)
     field.nearest_targets(24)  # the field's candidate lists: part of the field, not the plan
-    row: dict[str, Any] = {"field": name, "targets": field.n_targets, "planner": planner}
+    row: dict[str, Any] = {
+        "field": name,
+        "targets": field.n_targets,
+        "planner": planner,
+        "seed": seed,
+    }
     if planner == "fast-tsp":
         tour, wall = _fast_tsp_tour(field, float(limit_s))
         info: dict[str, Any] = {}
@@ -94,7 +103,7 @@ def child(spec: str) -> dict[str, Any]:
             if planner == "qubo-ls"
             else planners.make(planner)
         )
-        res = p.plan(field, seed=0, time_limit_s=float(limit_s))
+        res = p.plan(field, seed=seed, time_limit_s=float(limit_s))
         tour, wall, info = res.tour, res.wall_time_s, dict(res.info)
     from agri_gym import score_tour
 
@@ -148,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--ls", action="store_true", help="also qubo-ls (the labelled classical variant)"
     )
+    ap.add_argument("--seeds", default="0", help="planner seeds, e.g. 0,1,2,3,4 (default 0)")
     ap.add_argument("--ref-s", type=float, default=5.0, help="fast-tsp seconds")
     ap.add_argument("--lkh-max", type=int, default=2600, help="run lkh up to this many targets")
     ap.add_argument(
@@ -165,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         size, sec = item.split(":")
         limits[int(size)] = float(sec)
     kinds = ["irregular", "rect"] if args.fields == "both" else [args.fields]
+    seeds = [int(x) for x in args.seeds.split(",") if x]
     print(f"load average: {os.getloadavg()}; cores: {os.cpu_count()}")
     rows: list[dict[str, Any]] = []
     for size in (int(s) for s in args.sizes.split(",") if s):
@@ -178,19 +189,40 @@ def main(argv: list[str] | None = None) -> int:
             if n_targets <= args.lkh_max:
                 field_rows.append(run_child(f"{name}:lkh:{args.lkh_s}", 900))
             ours = ["qubo", *(["sa"] if args.sa else []), *(["qubo-ls"] if args.ls else [])]
+            n_refs = len(field_rows)
             for planner in ours:
-                field_rows.append(run_child(f"{name}:{planner}:{limits[size]}", 900))
-            refs = [r["flight_s"] for r in field_rows[: -len(ours)] if r.get("flight_s")]
+                for seed in seeds:
+                    spec = f"{name}:{planner}:{limits[size]}:{seed}"
+                    field_rows.append(run_child(spec, 900))
+            refs = [r["flight_s"] for r in field_rows[:n_refs] if r.get("flight_s")]
             best = min(refs) if refs else None
             for r in field_rows:
                 if best and r.get("flight_s"):
                     r["gap_pct"] = 100.0 * (r["flight_s"] / best - 1.0)
                 _print_row(r)
             rows.extend(field_rows)
+            if len(seeds) > 1:
+                _print_summary(field_rows[n_refs:], GOALS.get(size))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"rows": rows, "args": vars(args)}, indent=1, default=str))
     print(f"wrote {args.out}")
     return 0
+
+
+def _print_summary(rows: list[dict[str, Any]], goal: float | None) -> None:
+    """Mean and worst gap of each planner over its seeds, and how many met the goal."""
+    by: dict[str, list[float]] = {}
+    for r in rows:
+        if r.get("gap_pct") is not None:
+            by.setdefault(str(r["planner"]), []).append(float(r["gap_pct"]))
+    for planner, gaps in by.items():
+        line = (
+            f"   {rows[0]['field']:>17} {planner:>9} over {len(gaps)} seeds: mean "
+            f"{sum(gaps) / len(gaps):+.3f}%, worst {max(gaps):+.3f}%"
+        )
+        if goal is not None:
+            line += f", within {goal}%: {sum(g <= goal for g in gaps)}/{len(gaps)}"
+        print(line)
 
 
 def _lower_bound_row(name: str) -> dict[str, Any]:
@@ -232,7 +264,8 @@ def _print_row(r: dict[str, Any]) -> None:
             f" rest {r['rest_s']:.2f} s"
         )
     print(
-        f"{r['field']:>18} {r['targets']:>6} {r['planner']:>9} flight {r['flight_s']!s:>10.10} "
+        f"{r['field']:>18} {r['targets']:>6} {r['planner']:>9} s{r.get('seed', 0)} "
+        f"flight {r['flight_s']!s:>10.10} "
         f"gap {'' if gap is None else f'{gap:+.3f}%':>8} wall {r['wall_s']:7.2f} s "
         f"(limit {r['limit_s']}) peak {r['peak_rss_mb']:.0f} MB{extra}",
         flush=True,
