@@ -13,9 +13,10 @@ ordinary open-path QUBO of the paper's form: an order in which every bond is kep
 ends of each middle adjacent) is a valid tour, each middle flown forwards or backwards (its
 inner cost is the same either way under a symmetric motion model, so the QUBO's energy
 differs from the tour's cost by a constant). Reversing a middle is one swap of its two ends,
-so every 2-opt move between the window's cut points is a single step of the annealer, and the
-free cells can be reordered and moved between stretches at the same time (3-opt and deeper
-moves, restricted to the region).
+so every 2-opt move between the window's cut points is a single step of the annealer (the
+engine's shift and reversal moves carry a bonded pair along unbroken), and the free cells can
+be reordered and moved between stretches at the same time (3-opt and deeper moves, restricted
+to the region).
 
 ``B`` is set just above what breaking a bond could save: with ``m`` bonds and ``L`` legs a
 kept-bond order pays ``L - m`` real legs, one with a broken bond at least ``L - m + 1``, each
