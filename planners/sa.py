@@ -54,6 +54,9 @@ SA_DECOMPOSE = {
     "max_window": 12,
     "region": 8,
     "region_items": 12,
+    # dwave SA's reads each anneal the whole batch, so batched region rounds lose nothing
+    "region_batch": True,
+    "schedule": "wrr",
 }
 
 

@@ -135,6 +135,8 @@ def test_settings_are_checked() -> None:
         DecomposeSettings(schedule="wx")
     with pytest.raises(ValueError, match="schedule"):
         DecomposeSettings(schedule="")
+    with pytest.raises(ValueError, match="region_s"):
+        DecomposeSettings(region_s=0.0)
     with pytest.raises(ValueError, match="region_items"):
         DecomposeSettings(region_items=1)
 

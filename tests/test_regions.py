@@ -98,15 +98,16 @@ def test_a_reversed_middle_is_one_window() -> None:
     assert run.cost.path(new) == pytest.approx(7.0)
 
 
+@pytest.mark.parametrize("batched", [False, True])
 @pytest.mark.parametrize("closed", [False, True])
-def test_a_round_never_worsens_and_books_its_gain(closed: bool) -> None:
+def test_a_round_never_worsens_and_books_its_gain(closed: bool, batched: bool) -> None:
     field = _field(6, 7, 5, 3)
     run = _run(field, seed=1)
     tour = _tour(field, 4)
     if closed:
         tour = np.append(tour, tour[0])
     old = run.cost.path(tour)
-    new, record = region_round(run, tour, 10, 16, 0.2, closed=closed)
+    new, record = region_round(run, tour, 10, 16, 0.3, closed=closed, batched=batched)
     assert sorted(new.tolist()) == sorted(tour.tolist())
     assert new[0] == tour[0]
     if closed:

@@ -95,9 +95,18 @@ class DecomposeSettings:
             them); see :mod:`planners.decompose.regions`.
         region_items: most items of a region window's QUBO (its cells and two per contracted
             stretch between them); a region is shrunk until it fits.
+        region_batch: solve a round's region windows in one batched call (for a solver whose
+            per-call latency dominates, such as Amplify AE in the cloud, or dwave SA) instead
+            of one call each, every window built on the tour the last one left. The local
+            engine is better one at a time: its parallel tempering exchanges whole states, so
+            in a batch of independent windows an improvement found by a hot replica is lost
+            (measured on a converged 50x50 tour: 0 of the 14 windows LKH could improve in a
+            batch of 111, 14 of 14 one at a time with 0.3 s each).
+        region_s: the search time of one region window solved on its own.
         schedule: the kinds of the revision's rounds, in turn: ``w`` consecutive windows,
-            ``r`` region windows, ``p`` two-segment windows (``"wrr"``: one consecutive round,
-            then two region rounds). Under turn terms every round is consecutive.
+            ``r`` region windows, ``p`` two-segment windows (``"r"``: region rounds only;
+            ``"wp"``: the rounds before region windows). Under turn terms every round is
+            consecutive.
         polish: ``None``, ``"2opt"`` or ``"local-search"`` (2-opt and or-opt on candidate
             lists, distance costs only); classical, labelled, off by default.
     """
@@ -112,7 +121,9 @@ class DecomposeSettings:
     pair_segment: int = 5
     region: int = 24
     region_items: int = 32
-    schedule: str = "wrr"
+    region_batch: bool = False
+    region_s: float = 0.03
+    schedule: str = "r"
     parity: bool = True
     polish: str | None = None
 
@@ -138,6 +149,8 @@ class DecomposeSettings:
             raise ValueError(f"construct_share must be in (0, 1), got {self.construct_share!r}")
         if not float(self.round_s) > 0.0:
             raise ValueError(f"round_s must be positive, got {self.round_s!r}")
+        if not float(self.region_s) > 0.0:
+            raise ValueError(f"region_s must be positive, got {self.region_s!r}")
         if self.polish not in POLISHES:
             raise ValueError(f"polish must be one of {POLISHES}, got {self.polish!r}")
         if (
@@ -560,7 +573,16 @@ def _windows(
         if kind == "regions":
             from planners.decompose.regions import region_round
 
-            tour, record = region_round(run, tour, s.region, s.region_items, limit, closed)
+            tour, record = region_round(
+                run,
+                tour,
+                s.region,
+                s.region_items,
+                limit,
+                closed,
+                batched=s.region_batch,
+                window_s=s.region_s,
+            )
             rounds.append({**record, "round_s": time.perf_counter() - r0})
             continue
         if kind == "pairs":

@@ -32,6 +32,7 @@ and the outer one flies the middle as it then is. Only improvements are kept.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -159,18 +160,67 @@ def _sequence(w: _Layout, order: IntArray, tour: IntArray) -> list[int] | None:
     return out
 
 
+def _window_at(
+    centre: int, knn: IntArray, pos: IntArray, lo: int, hi: int, n: int, size: int, max_items: int
+) -> _Layout | None:
+    """The region window of ``centre`` (its nearest cells, shrunk until it fits), or None."""
+    near = np.concatenate([[centre], knn[centre]])
+    at = pos[near]
+    at = at[(at >= lo) & (at <= hi)]
+    w = None
+    for want in range(min(size, at.size), 1, -2):
+        w = _layout(sorted(set(at[:want].tolist())), n)
+        if w.size <= max_items:
+            break
+    if w is None or w.size > max_items or w.size < 3:
+        return None
+    return w
+
+
+def _apply(
+    w: _Layout,
+    sub: SubPath,
+    costs: BlockCosts,
+    order: IntArray | None,
+    c_new: float,
+    tour: IntArray,
+) -> float:
+    """Put ``order`` of window ``w`` into ``tour`` if it is strictly cheaper; the gain."""
+    if order is None:
+        return 0.0
+    c_old = float(order_costs(costs, np.asarray(sub.current)[None, :])[0])
+    if not c_new < c_old - 1e-9:
+        return 0.0
+    seq = _sequence(w, np.asarray(order), tour)
+    if seq is None:
+        return 0.0
+    tour[w.head + 1 : w.head + 1 + len(seq)] = seq
+    return c_old - c_new
+
+
 def region_round(
-    run: _Run, tour: IntArray, size: int, max_items: int, limit_s: float, closed: bool = False
+    run: _Run,
+    tour: IntArray,
+    size: int,
+    max_items: int,
+    limit_s: float,
+    closed: bool = False,
+    batched: bool = False,
+    window_s: float = 0.03,
 ) -> tuple[IntArray, dict[str, Any]]:
     """One round of region windows; returns the new tour and the round's record.
 
     ``closed``: the tour's last position is its return to the start, which stays put.
+    ``batched``: all windows of the round in one call (compatible windows only, see the
+    module docstring), else one call of ``window_s`` each, every window built on the tour as
+    the last one left it, until ``limit_s`` is spent.
     """
     n = tour.size
     tour = tour.copy()
     record: dict[str, Any] = {"k": f"region{size}", "windows": 0, "improved": 0, "gain_s": 0.0}
     if n < 6:
         return tour, record
+    t_end = time.perf_counter() + limit_s
     n_targets = int(run.field.n_targets)
     knn, _ = run.field.nearest_targets(min(max(size, 24), n_targets - 1))
     pos = np.full(n_targets, -1, dtype=np.int64)
@@ -185,27 +235,37 @@ def region_round(
     extra = run.rng.choice(tour[lo : hi + 1], size=min(hi - lo + 1, max(8, n // 20)), replace=False)
     centres = np.unique(np.concatenate([tour[defects], tour[defects + 1], extra]))
     centres = centres[np.lexsort((run.rng.random(centres.size), fails[centres]))]
+    stage = f"regions-{size}"
+    if not batched:
+        for centre in centres.tolist():
+            if time.perf_counter() > t_end or run.remaining() < 0.02:
+                break
+            w = _window_at(centre, knn, pos, lo, hi, n, size, max_items)
+            if w is None:
+                continue
+            sub, costs = _qubo(run, tour, w)
+            res = run.call(stage, [sub], None, window_s, costs=[costs])
+            record["windows"] += 1
+            fails[centre] += 1
+            cells = tour[w.positions]
+            gain = _apply(w, sub, costs, res.orders[0], float(res.costs[0]), tour)
+            if gain > 0.0:
+                fails[cells] = 0
+                pos[tour] = np.arange(n)
+                pos[tour[0]] = 0
+                record["improved"] += 1
+                record["gain_s"] += gain
+        return tour, record
     chosen: list[tuple[int, _Layout]] = []
     for centre in centres.tolist():
-        near = np.concatenate([[centre], knn[centre]])
-        at = pos[near]
-        at = at[(at >= lo) & (at <= hi)]
-        w = None
-        for want in range(min(size, at.size), 1, -2):
-            w = _layout(sorted(set(at[:want].tolist())), n)
-            if w.size <= max_items:
-                break
-        if w is None or w.size > max_items or w.size < 3:
-            continue
-        if all(w.compatible(o) for _, o in chosen):
+        w = _window_at(centre, knn, pos, lo, hi, n, size, max_items)
+        if w is not None and all(w.compatible(o) for _, o in chosen):
             chosen.append((centre, w))
     record["windows"] = len(chosen)
     if not chosen:
         return tour, record
     built = [_qubo(run, tour, w) for _, w in chosen]
-    res = run.call(
-        f"regions-{size}", [b[0] for b in built], None, limit_s, costs=[b[1] for b in built]
-    )
+    res = run.call(stage, [b[0] for b in built], None, limit_s, costs=[b[1] for b in built])
     # inner windows (inside another's middle) first: the outer one flies the middle as it is
     done = sorted(
         zip(chosen, built, res.orders, res.costs, strict=True),
@@ -213,16 +273,10 @@ def region_round(
     )
     for (centre, w), (sub, costs), order, c_new in done:
         fails[centre] += 1
-        if order is None:
-            continue
-        c_old = float(order_costs(costs, np.asarray(sub.current)[None, :])[0])
-        if not c_new < c_old - 1e-9:
-            continue
-        seq = _sequence(w, np.asarray(order), tour)
-        if seq is None:
-            continue
-        fails[tour[w.positions]] = 0
-        tour[w.head + 1 : w.head + 1 + len(seq)] = seq
-        record["improved"] += 1
-        record["gain_s"] += c_old - c_new
+        cells = tour[w.positions]
+        gain = _apply(w, sub, costs, order, float(c_new), tour)
+        if gain > 0.0:
+            fails[cells] = 0
+            record["improved"] += 1
+            record["gain_s"] += gain
     return tour, record

@@ -644,7 +644,11 @@ class QuboPlanner:
     def _decompose_settings(self) -> Any:
         from planners.decompose import make_settings
 
-        return make_settings(self.decompose, self.polish)
+        params = dict(self.decompose)
+        if _resolve_backend(self.backend, self.token) != "local":
+            # A cloud call costs its latency: one batched call per round of region windows.
+            params.setdefault("region_batch", True)
+        return make_settings(params, self.polish)
 
 
 #: Seconds per QUBO term that Amplify's model conversion and the client's own conversion take
