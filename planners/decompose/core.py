@@ -10,17 +10,19 @@ one batched QUBO, each as an open path from its entry to its exit (the last one 
 At the cell level the pair cost is the exact leg time.
 
 Stage 2, windows (revision). Rounds of three kinds, in the order of ``schedule`` (default
-``"wrr"``), each one batched QUBO of disjoint sub-paths whose new orders are kept only if
-strictly cheaper, so the tour never gets worse:
+``"r"``, region rounds only); a sub-path's new order is kept only if strictly cheaper, so the
+tour never gets worse:
 
 * ``w``, consecutive windows: the tour cut into windows of ``k`` consecutive positions
   separated by one fixed position, so every window has a fixed head and tail that no other
-  window moves. The cut points shift by ``k // 3 + 1`` every round; after a full cycle of
-  shifts with no improvement ``k`` grows by ``window_step`` (up to ``max_window``).
+  window moves; all of a round in one batched call. The cut points shift by ``k // 3 + 1``
+  every round; after a full cycle of shifts with no improvement ``k`` grows by
+  ``window_step`` (up to ``max_window``).
 * ``r``, region windows (:mod:`planners.decompose.regions`): the ``region`` cells nearest a
   defect (a leg longer than a unit step), wherever the tour flies them, with the stretches
   between them contracted to their two bonded ends, so that a stretch can be flown reversed:
-  2-opt and deeper moves restricted to a region, as one open-path QUBO.
+  2-opt and deeper moves restricted to a region, as one open-path QUBO; on the local engine
+  one call per window, batched with ``region_batch``.
 * ``p``, two-segment windows (:mod:`planners.decompose.pairs`): two stretches that are
   neighbours in the field but far apart on the tour, the stretch between them contracted into
   one virtual item (flown as it is).
@@ -28,7 +30,10 @@ strictly cheaper, so the tour never gets worse:
 Why this design: every step is a small permutation QUBO of the paper's form (``k ** 2``
 variables, at most ``region_items ** 2`` = 1,024 by default, far under Amplify AE's 8,192 free
 limit), so the paper's solver does all the optimisation, and many sub-problems share one call
-(per-call overhead is paid once per level or round, not per sub-problem). Tiles follow the
+where that loses nothing (the construction's levels, consecutive windows: per-call overhead is
+paid once per level or round; region windows are one call each on the local engine, whose
+tempering loses improvements of windows batched together, see
+:mod:`planners.decompose.regions`). Tiles follow the
 grid, so the construction is already close (consecutive cells of a tile are neighbours); what
 it loses is at the joins between tiles (parity defects: diagonal steps, jumps around
 obstacles). Consecutive windows fix the defects that one stretch of the tour can fix alone;

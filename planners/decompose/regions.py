@@ -24,10 +24,16 @@ at least the window's shortest leg ``u``, so ``B = max(0, C - (L - m + 1) u) + u
 current order's real legs) makes every order with a broken bond dearer than the current one.
 A small ``B`` keeps the annealer's barrier against moving a middle small.
 
-Windows of one round are solved in one batched call. Two windows go together if their spans
-(head to tail) are disjoint, or one lies inside a middle of the other (strictly between the
-middle's two end cells, which the inner window never moves): the inner one is applied first
-and the outer one flies the middle as it then is. Only improvements are kept.
+On the local engine every window is its own call, built on the tour the last window left:
+the engine's parallel tempering exchanges whole states, so when many independent windows
+share one call an improvement a hot replica finds in one of them is lost to the others' noise
+(on a converged 50x50 tour LKH could improve 14 of 111 windows; the engine found 0 of them in
+one batched call of 0.5 s, 11 one at a time in 0.05 s each, 14 in 0.3 s each). With
+``batched`` (Amplify AE, whose every call is a cloud round trip; dwave SA, whose reads each
+anneal the whole batch) a round's windows are one call. Two windows go together if their
+spans (head to tail) are disjoint, or one lies inside a middle of the other (strictly between
+the middle's two end cells, which the inner window never moves): the inner one is applied
+first and the outer one flies the middle as it then is. Only improvements are kept.
 """
 
 from __future__ import annotations
