@@ -555,24 +555,6 @@ def _windows(
         if left < 0.03 + 1.3 * run.overhead_s:
             break
         r0 = time.perf_counter()
-        stride = k + 1
-        subs = []
-        starts = []
-        for p in range(1 + shift % stride, n, stride):
-            items = tour[p : p + k]
-            if items.size < 2 or (closed and p + k >= n):
-                continue
-            starts.append(p)
-            subs.append(
-                SubPath(
-                    items.copy(),
-                    head=int(tour[p - 1]),
-                    tail=int(tour[p + k]) if p + k < n else -1,
-                    before=int(tour[p - 2]) if p >= 2 else -1,
-                    after=int(tour[p + k + 1]) if p + k + 1 < n else -1,
-                    current=np.arange(items.size),
-                )
-            )
         limit = min(s.round_s, max(0.03, left / 12))
         kind = _round_kind(s, len(rounds), run.turn is None)
         if kind == "regions":
@@ -602,6 +584,25 @@ def _windows(
             last_round_s = time.perf_counter() - r0
             rounds.append({**record, "round_s": last_round_s})
             continue
+        # consecutive windows: built only for their own rounds
+        stride = k + 1
+        subs = []
+        starts = []
+        for p in range(1 + shift % stride, n, stride):
+            items = tour[p : p + k]
+            if items.size < 2 or (closed and p + k >= n):
+                continue
+            starts.append(p)
+            subs.append(
+                SubPath(
+                    items.copy(),
+                    head=int(tour[p - 1]),
+                    tail=int(tour[p + k]) if p + k < n else -1,
+                    before=int(tour[p - 2]) if p >= 2 else -1,
+                    after=int(tour[p + k + 1]) if p + k + 1 < n else -1,
+                    current=np.arange(items.size),
+                )
+            )
         if not subs:
             shift += k // 3 + 1
             idle += 1

@@ -190,18 +190,23 @@ def _apply(
     order: IntArray | None,
     c_new: float,
     tour: IntArray,
-) -> float:
-    """Put ``order`` of window ``w`` into ``tour`` if it is strictly cheaper; the gain."""
+    fails: IntArray,
+    record: dict[str, Any],
+) -> bool:
+    """Put ``order`` of window ``w`` into ``tour`` if it is strictly cheaper, and book it."""
     if order is None:
-        return 0.0
+        return False
     c_old = float(order_costs(costs, np.asarray(sub.current)[None, :])[0])
     if not c_new < c_old - 1e-9:
-        return 0.0
+        return False
     seq = _sequence(w, np.asarray(order), tour)
     if seq is None:
-        return 0.0
+        return False
+    fails[tour[w.positions]] = 0  # its cells' neighbourhoods changed: worth trying again
     tour[w.head + 1 : w.head + 1 + len(seq)] = seq
-    return c_old - c_new
+    record["improved"] += 1
+    record["gain_s"] += c_old - c_new
+    return True
 
 
 def region_round(
@@ -253,14 +258,10 @@ def region_round(
             res = run.call(stage, [sub], None, window_s, costs=[costs])
             record["windows"] += 1
             fails[centre] += 1
-            cells = tour[w.positions]
-            gain = _apply(w, sub, costs, res.orders[0], float(res.costs[0]), tour)
-            if gain > 0.0:
-                fails[cells] = 0
-                pos[tour] = np.arange(n)
-                pos[tour[0]] = 0
-                record["improved"] += 1
-                record["gain_s"] += gain
+            if _apply(w, sub, costs, res.orders[0], float(res.costs[0]), tour, fails, record):
+                # only the span between head and tail moved (never position 0 or a return)
+                span = np.arange(w.head + 1, min(w.tail, n))
+                pos[tour[span]] = span
         return tour, record
     chosen: list[tuple[int, _Layout]] = []
     for centre in centres.tolist():
@@ -279,10 +280,5 @@ def region_round(
     )
     for (centre, w), (sub, costs), order, c_new in done:
         fails[centre] += 1
-        cells = tour[w.positions]
-        gain = _apply(w, sub, costs, order, float(c_new), tour)
-        if gain > 0.0:
-            fails[cells] = 0
-            record["improved"] += 1
-            record["gain_s"] += gain
+        _apply(w, sub, costs, order, float(c_new), tour, fails, record)
     return tour, record
