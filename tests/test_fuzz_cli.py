@@ -610,6 +610,8 @@ CONSOLE_CASES = [
     (["bench", "--figures-only", "--results", "{T}/nothing"], 2, "no results file"),
     (["bench", "--dry-run", "--planners", "nope"], 2, "unknown planner 'nope'"),
     (["--help"], 0, ""),
+    # the deep run's finding: a stray argument with a line break made argparse's error two lines
+    (["plan", "\n0", "--field", "1x1", "--no-reference"], 2, "unrecognized arguments: \\n0"),
 ]
 
 

@@ -11,7 +11,7 @@ import json
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from agri_gym.checks import check_positive_float, check_positive_int, check_seed
 
@@ -156,9 +156,21 @@ def override(text: str) -> tuple[str, str, Any]:
     return target.strip(), key, value
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse's parser whose error stays one line on stderr (docs/reliability.md).
+
+    A stray argument holding a line break is shown escaped, not as a second line.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        """Print the usage and ``message`` with every unprintable character escaped; exit 2."""
+        shown = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in message)
+        super().error(shown)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The ``agri-spray`` argument parser."""
-    parser = argparse.ArgumentParser(
+    """The ``agri-spray`` argument parser (its subcommands' parsers are of the same class)."""
+    parser = OneLineParser(
         prog="agri-spray",
         description="UAV coverage-spraying path planning: benchmark, plan and compare.",
     )

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from dataclasses import field as dataclass_field
 from typing import Any
@@ -61,8 +62,10 @@ from planners.decompose.solvers import SolveCall, SubSolver, order_costs
 from planners.decompose.subqubo import BlockCosts, SubPath
 
 __all__ = [
+    "OutOfTime",
     "SwathGraph",
     "SwathSettings",
+    "iter_mixed_graphs",
     "mixed_graphs",
     "plan_swaths",
     "swath_graph",
@@ -81,6 +84,14 @@ MIXED_BUILD_SHARE = 0.15
 #: CPU seconds of one nearest-first step of :func:`_construct` (measured: 1.7 s for the 196
 #: mixed graphs of 74 swaths of the parcel fr-052).
 MIXED_STEP_S = 1.2e-4
+
+
+#: Legs computed between two looks at a deadline in :meth:`SwathGraph.join_s`.
+JOIN_CHUNK = 128
+
+
+class OutOfTime(Exception):
+    """A deadline passed inside :meth:`SwathGraph.join_s` (caught by the window search)."""
 
 
 @dataclass(frozen=True)
@@ -162,8 +173,12 @@ class SwathGraph:
         """The end id of the start (``2 S``)."""
         return 2 * self.n_swaths
 
-    def join_s(self, a: IntArray, b: IntArray) -> FloatArray:
-        """Leg time from end ``a`` to end ``b`` flown rest to rest (vectorised, cached)."""
+    def join_s(self, a: IntArray, b: IntArray, until: float = math.inf) -> FloatArray:
+        """Leg time from end ``a`` to end ``b`` flown rest to rest (vectorised, cached).
+
+        Raises :class:`OutOfTime` once ``until`` (a ``time.perf_counter()`` instant) has
+        passed with legs still to compute; those computed stay cached.
+        """
         a = np.asarray(a, dtype=np.int64).ravel()
         b = np.asarray(b, dtype=np.int64).ravel()
         ca, cb = self.end_cell[a], self.end_cell[b]
@@ -178,8 +193,13 @@ class SwathGraph:
                 missing.append(u)
             else:
                 vals[u] = v
-        if missing:
-            m = np.asarray(missing, dtype=np.int64)
+        # in chunks, so that a deadline is looked at between them: a stop-and-turn leg around
+        # obstacles costs a fraction of a millisecond, a window thousands of them
+        chunk = JOIN_CHUNK if math.isfinite(until) else max(len(missing), 1)
+        for lo in range(0, len(missing), chunk):
+            if time.perf_counter() > until:
+                raise OutOfTime("the deadline passed while the joins were computed")
+            m = np.asarray(missing[lo : lo + chunk], dtype=np.int64)
             fa, fb = np.divmod(uniq[m], self.field.n_cells)
             got = leg_times_s(self.field, fa, fb)
             vals[m] = got
@@ -188,15 +208,15 @@ class SwathGraph:
         out[:] = vals[inverse]
         return out
 
-    def pair_s(self, a: IntArray, b: IntArray) -> FloatArray:
+    def pair_s(self, a: IntArray, b: IntArray, until: float = math.inf) -> FloatArray:
         """The model's pair cost: a join, or a swath's ``run_s`` between its two ends.
 
         (:func:`window_qubo` puts the bond in place of the runs: every whole-swath order pays
-        every run, so they are a constant.)
+        every run, so they are a constant.) ``until``: as in :meth:`join_s`.
         """
         a = np.asarray(a, dtype=np.int64).ravel()
         b = np.asarray(b, dtype=np.int64).ravel()
-        out = self.join_s(a, b)
+        out = self.join_s(a, b, until)
         s = self.start_end
         same = (a // 2 == b // 2) & (a != b) & (a < s) & (b < s)
         out[same] = self.run_s[a[same] // 2]
@@ -346,15 +366,20 @@ def mixed_graphs(
     ways round: ``2 (rows - 1 + cols - 1)`` graphs. On small fields broken by obstacles the
     best tour often flies one part along rows and another along columns (docs/turns.md).
     """
-    out: list[SwathGraph] = []
+    return list(iter_mixed_graphs(field, legs))
+
+
+def iter_mixed_graphs(
+    field: Field, legs: dict[tuple[int, int], float] | None = None
+) -> Iterator[SwathGraph]:
+    """The graphs of :func:`mixed_graphs`, one at a time (each built when it is asked for)."""
     r_idx, c_idx = np.indices((field.rows, field.cols))
     for name, idx, n in (("c", c_idx, field.cols), ("r", r_idx, field.rows)):
         for cut in range(1, n):
             for low in (0, 1):
                 grid = np.where(idx < cut, low, 1 - low)
                 label = f"{ORIENTATIONS[low]}|{ORIENTATIONS[1 - low]}@{name}{cut}"
-                out.append(swath_graph(field, label, legs, axis_grid=grid))
-    return out
+                yield swath_graph(field, label, legs, axis_grid=grid)
 
 
 def _construct(g: SwathGraph) -> IntArray:
@@ -363,7 +388,10 @@ def _construct(g: SwathGraph) -> IntArray:
     A graph of both orientations gets the nearest swath end next, from the start on.
     """
     if g.orientation not in ORIENTATIONS:
-        return _nearest_first(g)
+        nearest = _nearest_first(g)
+        if nearest is None:  # only with a deadline
+            raise RuntimeError("the nearest-first pass stopped without a deadline")
+        return nearest
     cols = g.field.cols
     line_of = [(s[0] % cols if g.orientation == "columns" else s[0] // cols) for s in g.swaths]
     r0 = g.field.start % cols if g.orientation == "columns" else g.field.start // cols
@@ -392,11 +420,16 @@ def _construct(g: SwathGraph) -> IntArray:
     return best
 
 
-def _nearest_first(g: SwathGraph) -> IntArray:
-    """From the start, fly the swath whose end is nearest, from that end; repeat."""
+def _nearest_first(g: SwathGraph, until: float = math.inf) -> IntArray | None:
+    """From the start, fly the swath whose end is nearest, from that end; repeat.
+
+    None once ``until`` has passed (its joins stay in the graph's cache for the next graph).
+    """
     ends = [g.start_end]
     todo = np.arange(2 * g.n_swaths, dtype=np.int64)
     while todo.size:
+        if time.perf_counter() > until:
+            return None
         d = g.join_s(np.full(todo.size, ends[-1]), todo)
         entry = int(todo[int(np.argmin(d))])
         ends += [entry, entry ^ 1]
@@ -405,7 +438,7 @@ def _nearest_first(g: SwathGraph) -> IntArray:
 
 
 def window_qubo(
-    g: SwathGraph, items: IntArray, head: int, tail: int, bond: float
+    g: SwathGraph, items: IntArray, head: int, tail: int, bond: float, until: float = math.inf
 ) -> tuple[BlockCosts, float]:
     """The permutation QUBO of one window: its coefficients and the bond ``M`` in seconds.
 
@@ -417,13 +450,14 @@ def window_qubo(
     ``2 J - M`` (one join out, one join cut in two, the bond gained), so with ``bond >= 2``
     no order that splits a swath is below the best whole one (joins are non-negative; a
     straight-on join through the start is, whenever the gap is at least ``v^2 / a``).
+    ``until``: raises :class:`OutOfTime` past it (see :meth:`SwathGraph.join_s`).
     """
     items = np.asarray(items, dtype=np.int64)
     m = items.size
     # one pass over the pairs: the model's costs, then the bond in place of each swath's run
-    mat = g.pair_s(np.repeat(items, m), np.tile(items, m)).reshape(m, m)
-    first = g.pair_s(np.full(m, head), items) if head >= 0 else np.zeros(m)
-    last = g.pair_s(items, np.full(m, tail)) if tail >= 0 else np.zeros(m)
+    mat = g.pair_s(np.repeat(items, m), np.tile(items, m), until).reshape(m, m)
+    first = g.pair_s(np.full(m, head), items, until) if head >= 0 else np.zeros(m)
+    last = g.pair_s(items, np.full(m, tail), until) if tail >= 0 else np.zeros(m)
     same = items[:, None] // 2 == items[None, :] // 2
     joins = mat[~same]
     longest = max(float(joins.max(initial=0.0)), float(first.max()), float(last.max()))
@@ -446,7 +480,13 @@ class _Search:
 
 
 def _window_round(run: _Search, ends: IntArray, k: int, shift: int, limit_s: float) -> float:
-    """One batched round of windows of ``k`` swaths; returns the gain (model seconds)."""
+    """One batched round of windows of ``k`` swaths; returns the gain (model seconds).
+
+    ``limit_s`` bounds the round: building the windows' costs (each a stop-and-turn leg
+    between swath ends, up to a tenth of a second a window on a parcel with obstacles) and
+    solving them.
+    """
+    until = time.perf_counter() + limit_s
     g = run.graph
     n_sw = (ends.size - 1) // 2
     if n_sw <= k:
@@ -465,7 +505,10 @@ def _window_round(run: _Search, ends: IntArray, k: int, shift: int, limit_s: flo
         items = ends[1 + 2 * lo : 1 + 2 * hi].copy()
         head = int(ends[2 * lo])
         tail = int(ends[1 + 2 * hi]) if hi < n_sw else -1
-        block, bond_s = window_qubo(g, items, head, tail, run.settings.bond)
+        try:
+            block, bond_s = window_qubo(g, items, head, tail, run.settings.bond, until)
+        except OutOfTime:
+            break  # the joins computed so far stay cached for the next round
         subs.append(SubPath(items=items, head=head, tail=tail, current=np.arange(items.size)))
         costs.append(block)
         spans.append((lo, hi, head, tail, bond_s))
@@ -485,7 +528,9 @@ def _window_round(run: _Search, ends: IntArray, k: int, shift: int, limit_s: flo
         out[~whole] = np.inf
         return np.asarray(out, dtype=np.float64)
 
-    call = SolveCall(max(limit_s, 1e-3), run.seed + run.rounds, path_cost=whole_swaths)
+    call = SolveCall(
+        max(until - time.perf_counter(), 1e-3), run.seed + run.rounds, path_cost=whole_swaths
+    )
     res = run.solver.solve(subs, costs, call)
     run.stats.add("windows", subs, res)
     run.rounds += 1
@@ -555,13 +600,21 @@ def plan_swaths(
     skipped = 0
     if mixed:
         allowed = MIXED_BUILD_SHARE * float(time_limit_s)
-        for g in mixed_graphs(field, legs):
+        # the clock as well: with obstacles and stop-and-turn joins a step costs up to ten
+        # times the estimate (fr-052: 68 ms a graph), and the budget is the contract
+        build_until = t0 + allowed
+        n_mixed = 2 * (field.rows - 1 + field.cols - 1)
+        for g in iter_mixed_graphs(field, legs):
+            if time.perf_counter() > build_until:
+                break
             allowed -= MIXED_STEP_S * g.n_swaths
             if allowed < 0:
-                skipped += 1
                 continue
-            graphs.append(g)
-            built.append(_construct(g))
+            ends = _nearest_first(g, build_until)
+            if ends is not None:
+                graphs.append(g)
+                built.append(ends)
+        skipped = n_mixed - (len(graphs) - len(ORIENTATIONS))
     built_s = [g.cost_s(e) for g, e in zip(graphs, built, strict=True)]
     stats = RoundStats()
     results: list[dict[str, Any]] = []
