@@ -26,6 +26,8 @@ import numpy as np
 from numba import njit, prange
 
 _TIE = 1e-10
+# the straight-line bound of _via_corners, scaled down: rounding is ~1e-16 relative
+_PRUNE_SHRINK = 1.0 - 1e-9
 
 
 @njit(cache=True, inline="always")
@@ -216,11 +218,20 @@ def _via_corners(
     corner: np.ndarray,
     length: np.ndarray,
     dist: np.ndarray,
+    points: np.ndarray,
+    bx: float,
+    by: float,
 ) -> float:
     best = np.inf
     for i in range(indptr[a], indptr[a + 1]):
         c1 = corner[i]
         la = length[i]
+        # every way on from c1 is at least the straight line to b (the triangle inequality),
+        # shrunk by far more than rounding: skipping c1 never changes the minimum's last bit
+        ex = points[c1, 0] - bx
+        ey = points[c1, 1] - by
+        if la + math.sqrt(ex * ex + ey * ey) * _PRUNE_SHRINK >= best:
+            continue
         for j in range(indptr[b], indptr[b + 1]):
             total = (la + dist[c1, corner[j]]) + length[j]
             if total < best:
@@ -264,6 +275,7 @@ def one_distance(
     corner: np.ndarray,
     length: np.ndarray,
     dist: np.ndarray,
+    points: np.ndarray,
 ) -> float:
     """One leg's flight distance, serially (no thread pool to wake for a single leg)."""
     a = min(pa, pb)
@@ -276,7 +288,7 @@ def one_distance(
     by = centres[b, 1]
     if visible(ax, ay, bx, by, blocked, real):
         return math.sqrt((ax - bx) ** 2 + (ay - by) ** 2)
-    return _via_corners(a, b, indptr, corner, length, dist)
+    return _via_corners(a, b, indptr, corner, length, dist, points, bx, by)
 
 
 @njit(cache=True, parallel=True)
@@ -291,6 +303,7 @@ def pair_distances(
     corner: np.ndarray,
     length: np.ndarray,
     dist: np.ndarray,
+    points: np.ndarray,
 ) -> np.ndarray:
     """Flight distance of each leg ``pa[k] -> pb[k]`` (target positions)."""
     out = np.empty(len(pa))
@@ -303,7 +316,9 @@ def pair_distances(
         elif visible(centres[a, 0], centres[a, 1], centres[b, 0], centres[b, 1], blocked, real):
             out[k] = euclid[k]
         else:
-            out[k] = _via_corners(a, b, indptr, corner, length, dist)
+            out[k] = _via_corners(
+                a, b, indptr, corner, length, dist, points, centres[b, 0], centres[b, 1]
+            )
     return out
 
 

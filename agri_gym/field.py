@@ -396,9 +396,11 @@ class Field:
         """
         pos = self.target_position
         n = self.n_cells
-        if not (0 <= a < n and 0 <= b < n) or pos[a] < 0 or pos[b] < 0:
+        if not (0 <= a < n and 0 <= b < n):
             raise ValueError(f"leg_distance_m: cells {a} and {b} must both be targets")
         pa, pb = int(pos[a]), int(pos[b])
+        if pa < 0 or pb < 0:
+            raise ValueError(f"leg_distance_m: cells {a} and {b} must both be targets")
         if "_dist" in self.__dict__:
             return float(self._dist[pa, pb]) * self.cell_width_m
         return self._geometry.one_distance(pa, pb) * self.cell_width_m

@@ -148,27 +148,24 @@ class Geometry:
             corner,
             length,
             self.corners.dist,
+            self.corners.points,
         )
+
+    @cached_property
+    def _one_leg(self) -> tuple[Any, tuple[np.ndarray, ...]]:
+        # the compiled one-leg kernel and its arrays, looked up once: the env flies one leg a
+        # step, where a few microseconds of lookups are a third of the step
+        indptr, corner, length = self.views
+        arrays = (self.centres, self.blocked, self.real, indptr, corner, length)
+        return _kernels().one_distance, (*arrays, self.corners.dist, self.corners.points)
 
     def one_distance(self, pa: int, pb: int) -> float:
         """The distance (cell units) of one leg between target positions, without batching."""
         if not self.has_obstacles:
             dx, dy = self.centres[pa] - self.centres[pb]
             return math.sqrt(dx * dx + dy * dy)
-        indptr, corner, length = self.views
-        return float(
-            _kernels().one_distance(
-                pa,
-                pb,
-                self.centres,
-                self.blocked,
-                self.real,
-                indptr,
-                corner,
-                length,
-                self.corners.dist,
-            )
-        )
+        kernel, arrays = self._one_leg
+        return float(kernel(pa, pb, *arrays))
 
     def dense(self) -> np.ndarray:
         """The full ``n x n`` distance matrix (cell units, float64, exactly symmetric)."""

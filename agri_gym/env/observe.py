@@ -243,11 +243,11 @@ class WindowObserver:
         pad[3][self._inner] = kinds == CellKind.NOFLY
         pad[4][self._inner] = 1.0
         self._pad_base = pad
-        upos = np.full(shape, -1, dtype=np.int64)
-        upos[self._inner] = np.asarray(fld.target_position).reshape(fld.rows, fld.cols)
-        self._upos_base = upos
         self._norm = self.window * fld.cell_width_m * math.sqrt(2.0) / fld.drone.speed_mps
         self._legs = window_legs_s(fld, self.window)
+        # the leg-time channel's values, scaled and clipped once per field (inf, a cell that
+        # is no target, becomes 1 and is then zeroed by the uncovered channel in observe)
+        self._leg_channel = np.minimum(self._legs * (1.0 / self._norm), 1.0).astype(np.float32)
         self._rows, self._cols = fld.rows, fld.cols
         self._n_targets = fld.n_targets
         self._target_row, self._target_col = layout.target_row, layout.target_col
@@ -276,7 +276,6 @@ class WindowObserver:
         pad = self._pad_base.copy()
         pad[0][self._inner] = np.asarray(layout.field.kind_grid) == CellKind.TARGET
         self._pad = pad
-        self._upos = self._upos_base.copy()
         summ = self._summary_base.copy()
         # (channels, blocks): one scalar per move; no stored reshaped view, since a pickled
         # view would come back as a separate copy
@@ -287,7 +286,6 @@ class WindowObserver:
         pad[0, r, c] = 0.0
         pad[1, r, c] = 1.0
         pad[2, r, c] = 1.0
-        self._upos[r, c] = -1
         self._cover_block(self._block_of_target[start])
         summ[3, self._block_of_target[start]] = 1.0
 
@@ -309,7 +307,6 @@ class WindowObserver:
         pad[1, r, c] = 1.0
         pad[2, r, c] = 1.0
         pad[2, layout.target_row[prev] + p, layout.target_col[prev] + p] = 0.0
-        self._upos[r, c] = -1
         block = self._block_of_target[pos]
         self._cover_block(block)
         self._summ_flat[3, self._block_of_target[prev]] = 0.0
@@ -330,9 +327,8 @@ class WindowObserver:
         pos, k = state.position, self.window
         r, c = state.layout.target_row[pos], state.layout.target_col[pos]
         win = self._pad[:, r : r + k, c : c + k].copy()
-        todo = self._upos[r : r + k, c : c + k] >= 0
-        legs = self._legs[pos].reshape(k, k)
-        np.minimum(legs * (1.0 / self._norm), 1.0, out=win[5], where=todo)
+        # the uncovered channel is 1 exactly on the targets still to spray: the leg times there
+        np.multiply(self._leg_channel[pos].reshape(k, k), win[0], out=win[5])
         return {
             "window": win,
             "summary": self._summ_flat.reshape(len(SUMMARY_CHANNELS), *self.summary).copy(),
