@@ -170,7 +170,7 @@ class Field:
             start=start_cell,
             cell_width_m=cell_width_m,
             drone=drone if drone is not None else DroneSpec(),
-            name=name or f"{rows}x{cols}",
+            name=f"{rows}x{cols}" if isinstance(name, str) and not name else name,
         )
 
     @classmethod

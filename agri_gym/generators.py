@@ -106,7 +106,7 @@ def random_irregular_field(
                 cols=cols,
                 kinds=tuple(CellKind(int(k)) for k in kinds.ravel()),
                 start=start,
-                name=name or f"irregular-{rows}x{cols}",
+                name=f"irregular-{rows}x{cols}" if isinstance(name, str) and not name else name,
             )
         except ValueError:
             continue  # some target walled off: draw again
@@ -496,7 +496,7 @@ def realistic_field(
         kinds=tuple(CellKind(int(k)) for k in kinds.ravel()),
         start=start_cell,
         cell_width_m=cell_width_m,
-        name=name or f"realistic-{rows}x{cols}",
+        name=f"realistic-{rows}x{cols}" if isinstance(name, str) and not name else name,
     )
 
 

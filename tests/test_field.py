@@ -191,3 +191,9 @@ def test_parse_size_bad(bad):
 
 def test_parse_size_good():
     assert parse_size("6x6") == (6, 6) and parse_size(" 3X4 ") == (3, 4)
+
+
+def test_rectangle_refuses_a_name_that_is_no_string_by_naming_it() -> None:
+    # the deep fuzz run's finding: `name or default` asked an array for its truth value
+    with pytest.raises(ValueError, match="name must be a str"):
+        Field.rectangle(1, 1, name=np.array([False, False]))  # type: ignore[arg-type]
