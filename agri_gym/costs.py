@@ -309,7 +309,12 @@ class PathCostTerms:
             [(cb % fld.cols - ca % fld.cols) * w, (cb // fld.cols - ca // fld.cols) * w], -1
         ).astype(float)
         euclid = np.hypot(delta[..., 0], delta[..., 1])
-        dist = np.where(ok, fld.leg_distances_m(ca.ravel(), cb.ravel()).reshape(a.shape), 0.0)
+        # the distance of each distinct leg once: hop and turn grids repeat a few hundred legs
+        # over up to m^4 entries
+        key = (ca * fld.n_cells + cb).ravel()
+        uniq, inverse = np.unique(key, return_inverse=True)
+        flown = fld.leg_distances_m(uniq // fld.n_cells, uniq % fld.n_cells)[inverse]
+        dist = np.where(ok, flown.reshape(a.shape), 0.0)
         out = {
             "dist": dist,
             "straight": np.ones(a.shape, dtype=bool),
@@ -321,15 +326,22 @@ class PathCostTerms:
         }
         # hashing a big Field is not free: look its cache up once per call
         cache = _LEGS.setdefault(fld, {}) if fld.has_obstacles else {}
-        for k in np.argwhere(ok & is_detour(dist, euclid)):
-            key = tuple(k)
-            leg = self._leg(int(a[key]), int(b[key]), cache)
-            out["straight"][key] = leg.straight
-            out["first_dir"][key] = leg.first_dir
-            out["last_dir"][key] = leg.last_dir
-            out["first_len"][key] = leg.first_len
-            out["last_len"][key] = leg.last_len
-            out["inner_s"][key] = leg.inner_s
+        detour = np.flatnonzero((ok & is_detour(dist, euclid)).ravel())
+        if detour.size:
+            # one lookup per distinct leg, then array writes: the turn QUBO asks for the same
+            # few hundred detours hundreds of thousands of times (a 16-target field: 9 s of
+            # per-element writes before)
+            n = fld.n_targets
+            keys = a.ravel()[detour] * n + b.ravel()[detour]
+            uniq, inverse = np.unique(keys, return_inverse=True)
+            legs = [self._leg(int(k) // n, int(k) % n, cache) for k in uniq.tolist()]
+            out["straight"].reshape(-1)[detour] = np.array([g.straight for g in legs])[inverse]
+            for name in ("first_dir", "last_dir"):
+                dirs = np.array([getattr(g, name) for g in legs], dtype=float).reshape(-1, 2)
+                out[name].reshape(-1, 2)[detour] = dirs[inverse]
+            for name in ("first_len", "last_len", "inner_s"):
+                vals = np.array([getattr(g, name) for g in legs], dtype=float)
+                out[name].reshape(-1)[detour] = vals[inverse]
         return out
 
     def _o(self, d: np.ndarray) -> np.ndarray:

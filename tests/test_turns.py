@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agri_gym import Field
+from agri_gym import Field, score_tour
 from agri_gym.costs import path_cost_terms, tour_time_s
 from agri_gym.drone import DroneSpec
 
@@ -124,3 +124,18 @@ def test_sa_says_what_it_was_given() -> None:
     # Tabu has no swath model: it says what it was given
     tabu = SAPlanner(sampler="tabu", num_reads=2, time_limit_s=0.2).plan(f, seed=0)
     assert "turn terms are not given" in tabu.info["objective"]
+
+
+def test_qubo_leaves_the_turn_model_out_when_its_build_would_not_fit_the_budget() -> None:
+    from planners.qubo import QuboPlanner
+    from planners.qubo.turns import TURN_BUILD_SHARE, turn_build_estimate_s
+
+    # 16 targets around two no-fly cells: the turn model's build is estimated, not run
+    f = Field.from_ascii("S.....\n.#..#.\n......").with_drone(TURNS)
+    limit = 0.05
+    assert turn_build_estimate_s(f.n_targets) > TURN_BUILD_SHARE * limit
+    res = QuboPlanner(backend="local").plan(f, seed=0, time_limit_s=limit)
+    assert res.info["method"] == "swaths" and "turn model" in res.info["fallback"]
+    assert score_tour(f, res.tour).valid
+    roomy = QuboPlanner(backend="local").plan(f, seed=0, time_limit_s=3.0)
+    assert roomy.info["method"].startswith("direct-turns") and "fallback" not in roomy.info

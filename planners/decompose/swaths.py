@@ -81,6 +81,9 @@ ORIENTATIONS = ("rows", "columns")
 #: on a busy machine): :data:`MIXED_STEP_S` per swath of each graph. The graphs past the
 #: share are left out (``info["graphs_skipped"]``).
 MIXED_BUILD_SHARE = 0.15
+#: The share of the budget after which no more mixed graphs are built whatever the estimate
+#: says (the estimate can be far off where joins detour around obstacles).
+MIXED_CLOCK_SHARE = 0.4
 #: CPU seconds of one nearest-first step of :func:`_construct` (measured: 1.7 s for the 196
 #: mixed graphs of 74 swaths of the parcel fr-052).
 MIXED_STEP_S = 1.2e-4
@@ -420,15 +423,16 @@ def _construct(g: SwathGraph) -> IntArray:
     return best
 
 
-def _nearest_first(g: SwathGraph, until: float = math.inf) -> IntArray | None:
+def _nearest_first(g: SwathGraph, cpu_until: float = math.inf) -> IntArray | None:
     """From the start, fly the swath whose end is nearest, from that end; repeat.
 
-    None once ``until`` has passed (its joins stay in the graph's cache for the next graph).
+    None once the process's CPU time (``time.process_time()``) is past ``cpu_until`` (the
+    joins computed stay in the shared cache for the next graph).
     """
     ends = [g.start_end]
     todo = np.arange(2 * g.n_swaths, dtype=np.int64)
     while todo.size:
-        if time.perf_counter() > until:
+        if time.process_time() > cpu_until:
             return None
         d = g.join_s(np.full(todo.size, ends[-1]), todo)
         entry = int(todo[int(np.argmin(d))])
@@ -600,17 +604,18 @@ def plan_swaths(
     skipped = 0
     if mixed:
         allowed = MIXED_BUILD_SHARE * float(time_limit_s)
-        # the clock as well: with obstacles and stop-and-turn joins a step costs up to ten
-        # times the estimate (fr-052: 68 ms a graph), and the budget is the contract
-        build_until = t0 + allowed
+        # the CPU clock as well, a safety net: with obstacles and stop-and-turn joins a step
+        # costs up to ten times the estimate (fr-052: 68 ms a graph), and the budget is the
+        # contract; CPU time, so that a busy machine does not change which graphs are built
+        cpu_until = time.process_time() + MIXED_CLOCK_SHARE * float(time_limit_s)
         n_mixed = 2 * (field.rows - 1 + field.cols - 1)
         for g in iter_mixed_graphs(field, legs):
-            if time.perf_counter() > build_until:
+            if time.process_time() > cpu_until:
                 break
             allowed -= MIXED_STEP_S * g.n_swaths
             if allowed < 0:
                 continue
-            ends = _nearest_first(g, build_until)
+            ends = _nearest_first(g, cpu_until)
             if ends is not None:
                 graphs.append(g)
                 built.append(ends)

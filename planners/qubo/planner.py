@@ -42,7 +42,7 @@ from planners.missions.sweep import plan_mission_by_sweep
 from planners.qubo import sortie_model
 from planners.qubo.direct import AmplifyCloudError, plan_direct
 from planners.qubo.formulation import FORMULATION_MAX_TARGETS, Penalty, resolve_penalty
-from planners.qubo.turns import plan_turns
+from planners.qubo.turns import TURN_BUILD_SHARE, plan_turns, turn_build_estimate_s
 
 __all__ = [
     "BACKENDS",
@@ -237,10 +237,18 @@ class QuboPlanner:
         if isinstance(field, Field) and field.drone.limited:
             return self._plan_mission(field, seed, time_limit_s, backend, watch)
         turns = isinstance(field, Field) and field.drone.motion == "stop-and-turn"
+        fallback = ""
         if turns and 1 < field.n_targets <= TURN_DIRECT_MAX_TARGETS:
-            return plan_turns(self, field, seed, limit, budgeted, backend, watch)
-        if turns and field.n_targets > TURN_DIRECT_MAX_TARGETS:
-            return plan_swath_tour(
+            need_s = turn_build_estimate_s(field.n_targets)
+            if need_s <= TURN_BUILD_SHARE * limit:
+                return plan_turns(self, field, seed, limit, budgeted, backend, watch)
+            fallback = (
+                f"swaths alone: building the turn model (~{need_s:.2f} s for "
+                f"{field.n_targets} targets) would take over {TURN_BUILD_SHARE:.0%} of the "
+                f"{limit:g} s budget"
+            )
+        if turns and (fallback or field.n_targets > TURN_DIRECT_MAX_TARGETS):
+            swaths = plan_swath_tour(
                 field,
                 self.decompose_solver(backend),
                 name=self.name,
@@ -251,6 +259,9 @@ class QuboPlanner:
                 objective=OBJECTIVE_SWATHS,
                 mixed=field.n_targets <= MIXED_MAX_TARGETS,
             )
+            if not fallback:
+                return swaths
+            return dataclasses.replace(swaths, info={**swaths.info, "fallback": fallback})
         if isinstance(field, Field) and field.n_targets > self.direct_max_targets:
             settings = self.decompose_settings()
             result = plan_decomposed(

@@ -161,16 +161,23 @@ def _hop_terms(terms: PathCostTerms, q: Any, start: int, others: np.ndarray) -> 
         ]
         return [g.ravel() for g in np.meshgrid(*cands, indexing="ij")]
 
+    # the windows' tensors depend only on which slots are variable, fixed or anchored: every
+    # interior window has the same ones, so each pattern is evaluated once (m^4 entries)
+    tensors: dict[tuple[int | None, ...], np.ndarray] = {}
+
     for k0 in range(m):  # windows k0 .. k0 + 3 of the m + 3 slots
         w = [k0, k0 + 1, k0 + 2, k0 + 3]
         ends = [s for s in (w[0], w[3]) if slots[s] is None]
 
         def f(anchored: list[int], w: list[int] = w) -> tuple[list[int], np.ndarray]:
             """The window with ``anchored`` slots set to -1 (and dropped from the window)."""
-            h, i, j, k = grid(w, dict.fromkeys(anchored, -1))
             keep = [s for s in w if s not in anchored]
-            value = np.asarray(terms.hop_s(h, i, j, k), dtype=np.float64)
-            return keep, value.reshape([m for s in keep if slots[s] is None] or [1])
+            pattern = tuple(-1 if s in anchored else slots[s] for s in w)
+            if pattern not in tensors:
+                h, i, j, k = grid(w, dict.fromkeys(anchored, -1))
+                value = np.asarray(terms.hop_s(h, i, j, k), dtype=np.float64)
+                tensors[pattern] = value.reshape([m for s in keep if slots[s] is None] or [1])
+            return keep, tensors[pattern]
 
         keep0, base = f(ends)
         out = out + add(keep0, base)
@@ -290,6 +297,18 @@ def build_turn_qubo(field: Field, lam: float | None = None, hops: bool = True) -
         n_cubic_dense=int(m**3 * max(m - 2, 0)),
         build_time_s=time.perf_counter() - t0,
     )
+
+
+#: Seconds per ``m^5`` (``m`` = targets besides the start) to build the turn model with its hop
+#: terms: measured 0.3-1.0 us on the loaded 2-core machine at m = 11..15 (rounded up).
+TURN_BUILD_S_PER_M5 = 1.5e-6
+#: The share of the budget the turn model's build may take; past it the swath QUBO plans alone.
+TURN_BUILD_SHARE = 0.5
+
+
+def turn_build_estimate_s(n_targets: int) -> float:
+    """Estimated seconds to build the turn model of a field of ``n_targets`` targets."""
+    return TURN_BUILD_S_PER_M5 * max(n_targets - 1, 0) ** 5
 
 
 #: Under stop-and-turn on small fields, the share of the budget the swath QUBO gets beside the
