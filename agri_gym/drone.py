@@ -118,6 +118,16 @@ class DroneSpec:
                 f"{masses[k]:g} kg: rotor, empty_mass_kg, tank_l and speed_mps must give a "
                 "finite, positive power"
             )
+        if self.battery_wh is not None:
+            # the battery in joules over the least power: a finite endurance (the deep fuzz
+            # run's finding: 5e304 Wh overflowed to an infinite hover time)
+            with np.errstate(all="ignore"):
+                endurance = self.battery_wh * 3600.0 / float(power.min())
+            if not np.isfinite(endurance):
+                raise ValueError(
+                    f"battery_wh={self.battery_wh:g} gives an endless flight at "
+                    f"{float(power.min()):g} W: battery_wh must give a finite endurance"
+                )
 
     @property
     def limited(self) -> bool:

@@ -183,7 +183,11 @@ def score_fleet(
             sequence of ints, a bad start time. A bad plan is reported.
     """
     field = check_field(field)
-    if isinstance(tours, (str, bytes)) or not isinstance(tours, (Sequence, np.ndarray)):
+    if (
+        isinstance(tours, (str, bytes))
+        or not isinstance(tours, (Sequence, np.ndarray))
+        or (isinstance(tours, np.ndarray) and tours.ndim == 0)  # the deep fuzz run's finding
+    ):
         raise ValueError("tours must be a sequence of tours, one per drone")
     cells = [as_tour(t) for t in tours]
     if fleet is not None and not isinstance(fleet, FleetSpec):
@@ -192,7 +196,9 @@ def score_fleet(
     if len(cells) != fleet.n_drones:
         raise ValueError(f"{len(cells)} tours for a fleet of {fleet.n_drones} drones")
     if start_s is not None and (
-        isinstance(start_s, (str, bytes)) or not isinstance(start_s, (Sequence, np.ndarray))
+        isinstance(start_s, (str, bytes))
+        or not isinstance(start_s, (Sequence, np.ndarray))
+        or (isinstance(start_s, np.ndarray) and start_s.ndim == 0)
     ):
         raise ValueError(f"start_s must be a sequence of take-off times, got {describe(start_s)}")
     starts = [0.0] * len(cells) if start_s is None else list(start_s)

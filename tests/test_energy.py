@@ -170,3 +170,21 @@ def test_bad_rotor_and_preset_are_named() -> None:
         T40.power_w(5.0, -3.0)
     with pytest.raises(ValueError, match="no power model"):
         DroneSpec().power_w(5.0, 50.0)
+
+
+def test_a_battery_that_would_never_run_out_is_refused() -> None:
+    # the deep fuzz run's finding: 5e304 Wh over a few watts overflowed to an infinite endurance
+    weak = RotorModel(
+        blade_profile_w=1e-3,
+        induced_w=1e-3,
+        mass_ref_kg=50.0,
+        exponent=1.5,
+        tip_speed_mps=70.0,
+        disc_area_m2=5.9,
+        drag_area_m2=0.5,
+    )
+    with pytest.raises(ValueError, match=r"battery_wh=.*finite endurance"):
+        DroneSpec(empty_mass_kg=1.0, rotor=weak, battery_wh=5e304)
+    assert math.isfinite(
+        DroneSpec(empty_mass_kg=1.0, rotor=weak, battery_wh=1e6).hover_endurance_s(1.0)
+    )

@@ -97,3 +97,13 @@ def test_not_one_tour_per_drone_is_a_value_error() -> None:
         score_fleet(field, [[0], [0], [0]], fleet=FleetSpec(n_drones=2))
     with pytest.raises(ValueError, match="start_s"):
         score_fleet(field, [[0, 1, 3, 2]], start_s=[-1.0])
+
+
+@pytest.mark.parametrize(
+    ("tours", "start_s", "says"),
+    [(np.array(False), None, "tours must be"), ([[0, 1, 2]], np.array(3.0), "start_s must be")],
+)
+def test_score_fleet_refuses_zero_dimensional_arrays(tours: object, start_s: object, says: str):
+    # the deep fuzz run's finding: iterating a 0-d array raised numpy's own TypeError
+    with pytest.raises(ValueError, match=says):
+        score_fleet(Field.rectangle(3, 3), tours, start_s=start_s)  # type: ignore[arg-type]
