@@ -222,16 +222,27 @@ def _via_corners(
     bx: float,
     by: float,
 ) -> float:
-    best = np.inf
-    for i in range(indptr[a], indptr[a + 1]):
+    lo = indptr[a]
+    hi = indptr[a + 1]
+    if hi == lo:
+        return np.inf
+    # every way on from c1 is at least the straight line to b (the triangle inequality),
+    # shrunk by far more than rounding: skipping c1 never changes the minimum's last bit
+    bound = np.empty(hi - lo)
+    for i in range(lo, hi):
         c1 = corner[i]
-        la = length[i]
-        # every way on from c1 is at least the straight line to b (the triangle inequality),
-        # shrunk by far more than rounding: skipping c1 never changes the minimum's last bit
         ex = points[c1, 0] - bx
         ey = points[c1, 1] - by
-        if la + math.sqrt(ex * ex + ey * ey) * _PRUNE_SHRINK >= best:
+        bound[i - lo] = length[i] + math.sqrt(ex * ex + ey * ey) * _PRUNE_SHRINK
+    # the most promising corner first: its total is a tight bar for the others' bounds
+    first = lo + int(np.argmin(bound))
+    best = np.inf
+    for k in range(hi - lo + 1):
+        i = first if k == 0 else lo + k - 1
+        if (k > 0 and i == first) or bound[i - lo] >= best:
             continue
+        c1 = corner[i]
+        la = length[i]
         for j in range(indptr[b], indptr[b + 1]):
             total = (la + dist[c1, corner[j]]) + length[j]
             if total < best:

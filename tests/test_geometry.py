@@ -64,6 +64,7 @@ def test_pairwise_legs_equal_the_dense_matrix_and_the_drawn_path(field: Field, s
     np.testing.assert_array_equal(legs, field.distance_matrix_m[pos[a], pos[b]])
     grid = field._geometry
     for x, y, leg in zip(a.tolist(), b.tolist(), legs.tolist(), strict=True):
+        assert fresh.leg_distance_m(x, y) == leg  # the env's one-leg kernel, to the last bit
         path = fresh.leg_waypoints_m(x, y)
         assert path[0] == field.centre_m(x) and path[-1] == field.centre_m(y)
         assert _polyline_length(path) == pytest.approx(leg, abs=1e-9)
