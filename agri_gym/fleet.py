@@ -238,7 +238,10 @@ def score_fleet(
     takeoffs, landings, waits = _schedule(field, flights, starts, fleet.station_slots)
     makespan = max((max(land) for land in landings if land), default=0.0)
     conflicts: list[Conflict] = []
-    if fleet.separation_m > 0 and len(cells) > 1:
+    # positions in time need tours flown from the station (the others are reported above, and
+    # their sorties would not line up with the schedule's: the deep fuzz run's finding)
+    from_station = all(tour and tour[0] == field.start for tour in cells)
+    if fleet.separation_m > 0 and len(cells) > 1 and from_station:
         conflicts = _conflicts(field, cells, takeoffs, landings, fleet, makespan)
     for c in conflicts:
         problems.append(
@@ -282,7 +285,10 @@ def _conflicts(
     times = np.arange(0.0, makespan + step, step)
     xy = np.full((len(cells), times.size, 2), np.nan)  # NaN: on the ground
     for d, tour in enumerate(cells):
-        for k, sortie in enumerate(_sorties(field, tour)):
+        sorties = _sorties(field, tour)
+        if len(sorties) != len(takeoffs[d]):  # a malformed tour, reported by score_tour
+            continue
+        for k, sortie in enumerate(sorties):
             arr = np.asarray(sortie, dtype=np.int64)
             points, _ = tour_polyline(field, arr)
             t0, t1 = takeoffs[d][k], landings[d][k]

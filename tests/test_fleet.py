@@ -107,3 +107,11 @@ def test_score_fleet_refuses_zero_dimensional_arrays(tours: object, start_s: obj
     # the deep fuzz run's finding: iterating a 0-d array raised numpy's own TypeError
     with pytest.raises(ValueError, match=says):
         score_fleet(Field.rectangle(3, 3), tours, start_s=start_s)  # type: ignore[arg-type]
+
+
+def test_score_fleet_reports_a_tour_that_does_not_start_at_the_station() -> None:
+    # the deep fuzz run's finding: the separation check indexed sorties the schedule never had
+    ring = Field.from_ascii("S..\n.#.\n...")
+    score = score_fleet(ring, [[1, 0, 1, 2, 3, 5, 6, 7, 8], [0, 1, 2, 3, 5, 6, 7, 8]])
+    assert not score.valid
+    assert any("starts at cell 1" in p for p in score.problems)
