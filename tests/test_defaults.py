@@ -46,11 +46,6 @@ NOT_APPLICABLE = {
 #: Defaults short of the 5% goal (issue 20, still open): the bound that holds instead, and why.
 #: Measured with scripts/bench_defaults.py on irregular-20x20 in 10 s, seeds 0-2 (docs/ga.md).
 SHORT_OF_GOAL = {
-    "sa": (
-        0.15,
-        "dwave SA on the decomposition's sub-QUBOs: +4.3% to +9.8% (seeds 0-2, a loaded "
-        "machine); single-flip SA on a penalty QUBO solves only small windows",
-    ),
     "rl": (
         0.10,
         "the learned policy's crop rollouts, no search: +3.3% to +6.7% at 20x20, +7.4% at 12x12",

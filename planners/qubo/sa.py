@@ -50,10 +50,16 @@ from typing import Any
 
 import numpy as np
 
-from agri_gym.checks import check_mapping, check_positive_int, check_seed, check_time_limit
+from agri_gym.checks import (
+    check_mapping,
+    check_positive_int,
+    check_seed,
+    check_time_limit,
+    describe,
+)
 from agri_gym.costs import tour_time_s
 from agri_gym.field import Field
-from planners.base import PlanResult, Stopwatch, default_budget_s
+from planners.base import POLISHES, PlanResult, Stopwatch, default_budget_s
 from planners.decompose.loops import DecompositionLoops
 from planners.decompose.plans import plan_decomposed, plan_swath_tour
 from planners.decompose.settings import make_settings
@@ -88,6 +94,7 @@ SA_PAPER_PARAMS: dict[str, Any] = {
     "num_sweeps": 1000,
     "seed": 25,
     "direct_max_targets": FORMULATION_MAX_TARGETS,
+    "polish": None,
 }
 #: The decomposition settings ``sa`` uses unless told otherwise.
 SA_DECOMPOSE = {
@@ -312,6 +319,9 @@ class SAPlanner:
             sub-problems the ``qubo`` planner gives the engine; ``num_reads`` is then per
             batched call, capped at 8).
         decompose: :class:`planners.decompose.DecomposeSettings` fields, as a dict.
+        polish: the open-path decomposition's polish (``planners.base.POLISHES``; default
+            ``"local-search"``: at 20x20 and 10 s it takes SA from +7-9% to +2.5-3.1% of LKH,
+            docs/ga.md "Defaults"); ``sa-paper`` has none.
     """
 
     name = "sa"
@@ -330,6 +340,7 @@ class SAPlanner:
         max_targets: int = FORMULATION_MAX_TARGETS,
         direct_max_targets: int = 100,
         decompose: dict[str, Any] | None = None,
+        polish: str | None = "local-search",
     ) -> None:
         if sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {sampler!r}; use one of {', '.join(SAMPLERS)}")
@@ -354,6 +365,9 @@ class SAPlanner:
         self.max_targets = check_positive_int(max_targets, "max_targets")
         self.direct_max_targets = check_positive_int(direct_max_targets, "direct_max_targets")
         self.decompose = check_mapping(decompose, "decompose")
+        if polish is not None and (not isinstance(polish, str) or polish not in POLISHES):
+            raise ValueError(f"polish must be one of {POLISHES}, got {describe(polish)}")
+        self.polish = polish
         make_settings(self.decompose)  # fail at construction on a bad setting
 
     def _sub_solver(self) -> Any:
@@ -369,7 +383,7 @@ class SAPlanner:
         # Smaller sub-QUBOs than the engine's (3x3 tiles, windows of 8): single-flip SA on a
         # penalty QUBO rarely returns a feasible permutation of 20+ items in the time a batch
         # gets (measured at 20x20: most 5x5 tiles came back infeasible).
-        settings = make_settings({**SA_OPEN_DECOMPOSE, **self.decompose})
+        settings = make_settings({**SA_OPEN_DECOMPOSE, **self.decompose}, self.polish)
         solver = self._sub_solver()
         return plan_decomposed(
             field,
