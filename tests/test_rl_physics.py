@@ -131,3 +131,26 @@ def test_the_shipped_physics_policy_is_small_and_documented() -> None:
     assert meta["physics"]["sorties"] and "stop-and-turn" in meta["physics"]["motion"]
     assert "scripts/train_rl.py" in meta["command"] and meta["timesteps"] >= 20_000
     assert {"torch", "stable_baselines3", "sb3_contrib"} <= set(meta["versions"])
+
+
+@pytest.mark.skipif(not PHYSICS_WEIGHTS.is_file(), reason="no shipped physics policy")
+@pytest.mark.parametrize("tank", [False, True])
+def test_a_physics_rollout_too_long_for_the_budget_gives_way_to_the_canvas_policy(
+    tank: bool,
+) -> None:
+    from planners.rl.rollout import PHYSICS_SHARE, physics_rollout_estimate_s
+
+    # a parcel the time-limit bench found: 2,851 targets took 11.6 s for a 1 s budget
+    field = _mission_field(24) if tank else realistic_field(np.random.default_rng(3), 24, 24)
+    field = field if tank else field.with_drone(DroneSpec(motion="stop-and-turn"))
+    limit = 0.2
+    assert physics_rollout_estimate_s(field) > PHYSICS_SHARE * limit
+    result = planners.make("rl").plan(field, seed=0, time_limit_s=limit)
+    score = score_tour(field, result.tour)
+    assert score.valid, score.problems
+    assert "physics policy's rollout" in result.info["fallback"]
+    assert result.info["policy"]["observation"] == "canvas"
+    assert ("split" in result.info["fallback"]) == tank
+    roomy = planners.make("rl").plan(field, seed=0, time_limit_s=1.0)
+    assert physics_rollout_estimate_s(field) <= PHYSICS_SHARE * 1.0
+    assert "fallback" not in roomy.info and roomy.info["policy"]["observation"] == "physics"

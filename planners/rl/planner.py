@@ -21,6 +21,7 @@ from agri_gym.costs import tour_time_s
 from agri_gym.field import Field
 from agri_gym.tour import score_tour
 from planners.base import PlanResult, Stopwatch
+from planners.missions.route_first import route_first_split_second
 from planners.rl.policy import (
     PHYSICS_WEIGHTS,
     check_device,
@@ -34,10 +35,12 @@ from planners.rl.policy import (
 from planners.rl.rollout import (
     BIG_CROPS,
     CROP,
+    PHYSICS_SHARE,
     SAMPLE_TEMPERATURE,
     check_crop,
     crop_rollout,
     physics_rollout,
+    physics_rollout_estimate_s,
     rollout,
 )
 
@@ -233,6 +236,29 @@ class RLPlanner:
                 label = f"{kind}, crop {crop}"
         return best, {**extra, "rollouts": rollouts, "best": label}
 
+    def _plan_split(
+        self, field: Field, seed: int | None, limit: float | None, watch: Stopwatch
+    ) -> tuple[tuple[int, ...], dict[str, Any]]:
+        """The canvas policy's open path with the limits lifted, split into sorties."""
+        fits = field.rows <= self.canvas[0] and field.cols <= self.canvas[1]
+
+        def plan_open(
+            fld: Field, *, seed: int | None = None, time_limit_s: float | None = None
+        ) -> PlanResult:
+            clock = Stopwatch()
+            if fits:
+                tour, complete, steps = rollout(self.model, fld, threads=self.threads)
+                more: dict[str, Any] = {"steps": steps}
+            else:
+                tour, more = self._plan_big(fld, seed, time_limit_s, clock)
+                complete = len(tour) == fld.n_targets
+            return PlanResult(tour if complete else (), clock.wall_s, clock.wall_s, self.name,
+                              {**more, "feasible": complete})  # fmt: skip
+
+        left = None if limit is None else max(limit - watch.wall_s, 1e-3)
+        result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=left)
+        return result.tour, {k: v for k, v in result.info.items() if k != "feasible"}
+
     def plan(
         self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None
     ) -> PlanResult:
@@ -247,14 +273,30 @@ class RLPlanner:
         model, metadata, weights = self._policy_for(field)
         observation = model_observation(model)
         mismatch = self.check_physics(field, metadata, weights)
+        need_s = physics_rollout_estimate_s(field)
+        too_slow = limit is not None and need_s > PHYSICS_SHARE * limit
+        if observation == "physics" and too_slow and self.observation != "physics":
+            # each physics step prices every target: a rollout is quadratic in the targets
+            observation = model_observation(self.model)
+            extra["fallback"] = (
+                f"the physics policy's rollout (~{need_s:.1f} s for {field.n_targets} targets) "
+                f"does not fit {PHYSICS_SHARE:.0%} of the {limit:g} s budget: the canvas "
+                "policy's rollouts, ranked by the field's flight time"
+                + (", split into sorties (planners.split)" if field.drone.limited else "")
+            )
         with watch.solver():
             if observation == "physics":
                 tour, extra = self._plan_physics(model, field, seed, limit, watch)
                 complete, steps = bool(tour), int(extra["steps"])
+            elif field.drone.limited:
+                tour, more = self._plan_split(field, seed, limit, watch)
+                extra.update(more)
+                complete, steps = bool(tour), int(extra.get("steps", 0))
             elif fits:
                 tour, complete, steps = rollout(self.model, field, threads=self.threads)
             else:
-                tour, extra = self._plan_big(field, seed, limit, watch)
+                tour, more = self._plan_big(field, seed, limit, watch)
+                extra.update(more)
                 complete, steps = len(tour) == field.n_targets, int(extra["steps"])
         info = {
             "feasible": complete,

@@ -364,6 +364,11 @@ def load_model(weights: str | Path | None = None, device: str = "auto") -> Any:
     if not isinstance(data, dict):
         raise _not_a_model(path, TypeError("its data entry is not a JSON object"))
     custom = safe_objects(data, path)
+    kwargs = data.get("policy_kwargs")
+    if isinstance(kwargs, dict) and ":serialized:" not in kwargs:
+        # the saved tensors replace every weight: skip SB3's orthogonal initialisation first
+        # (1.5 s of QR decompositions inside a plan() that loads the shipped policy)
+        custom["policy_kwargs"] = {**kwargs, "ortho_init": False}
     try:
         return MaskablePPO.load(str(path), device=device, custom_objects=custom)
     except LOAD_ERRORS as exc:

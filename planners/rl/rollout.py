@@ -21,11 +21,14 @@ from planners.rl.policy import N_CHANNELS_OBS, check_fits, model_canvas, torch_t
 __all__ = [
     "BIG_CROPS",
     "CROP",
+    "PHYSICS_SHARE",
+    "PHYSICS_S_PER_STEP_TARGET",
     "SAMPLE_TEMPERATURE",
     "cell_logits",
     "check_crop",
     "crop_rollout",
     "physics_rollout",
+    "physics_rollout_estimate_s",
     "rollout",
 ]
 
@@ -195,6 +198,19 @@ def crop_rollout(
             left -= 1
             steps += 1
     return tuple(tour), {"steps": steps, "crops_grown": grown, "appended_after_deadline": appended}
+
+
+#: Seconds per step and target of :func:`physics_rollout` (each step prices every target
+#: under the field's physics, then one forward pass): measured 1.45 us on the loaded 2-core
+#: machine on the parcel es-051 (2,851 targets, stop-and-turn; 4.1 ms a step), rounded up.
+PHYSICS_S_PER_STEP_TARGET = 2e-6
+#: The share of ``plan()``'s budget a physics rollout may be expected to take.
+PHYSICS_SHARE = 0.8
+
+
+def physics_rollout_estimate_s(field: Field) -> float:
+    """Expected seconds of one :func:`physics_rollout` of ``field`` (a step per target)."""
+    return PHYSICS_S_PER_STEP_TARGET * float(field.n_targets) ** 2
 
 
 def physics_rollout(
