@@ -166,8 +166,12 @@ def make(
     objective = check_objective(params.pop("objective", "time"))
     settings = {**fixed, **params}
     check_settings(name, REGISTRY[base], settings)
+    # a planner that plans the objective itself (exact) gets it; the others are wrapped
+    native = objective in getattr(REGISTRY[base], "native_objectives", ()) and objective != "time"
+    if native:
+        settings["objective"] = objective
     planner: Planner = with_limits(REGISTRY[base](**settings))
-    if objective == "energy":
+    if objective == "energy" and not native:
         planner = EnergyObjective(planner)
     if n_drones is None and fleet is None:
         return planner

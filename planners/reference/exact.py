@@ -26,6 +26,14 @@ sortie, then the best partition; either motion model). Above, the open path abov
 by
 :func:`planners.split` (``optimal=False``).
 
+With ``objective="energy"`` (``planners.make("exact", objective="energy")``), a drone with a power
+model and a tank or battery, at most ``mission_max_targets`` targets and at most
+``energy_max_orders`` sortie orders to price, the least-energy mission of
+:mod:`~planners.reference.exact_energy` (order and sorties jointly, proven); elsewhere (or when
+its budget runs out) the time planner above wrapped by
+:class:`planners.missions.EnergyObjective` (re-split and polished for energy, not proven).
+``info["energy_path"]`` says which ran.
+
 ``info["optimal"]`` is True only when optimality is proven: Held-Karp, CP-SAT's OPTIMAL on the
 full arc set (optimal for the rounded costs, so within ``info["rounding_bound_s"]`` of the
 true optimum), or a tour that meets the MST bound.
@@ -33,17 +41,20 @@ true optimum), or a tour that meets the MST bound.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from agri_gym.checks import check_int, check_seed, check_time_limit
 from agri_gym.field import Field
-from planners.base import PlanResult, Stopwatch
+from planners.base import Planner, PlanResult, Stopwatch
+from planners.missions.energy_polish import EnergyObjective
 from planners.missions.route_first import route_first_split_second
+from planners.missions.splitting import check_objective
 from planners.reference.common import (
     check_scale,
     default_limit,
@@ -56,8 +67,9 @@ from planners.reference.common import (
     search_setup,
     to_cells,
 )
+from planners.reference.exact_energy import energy_order_count, optimal_energy_mission
 from planners.reference.exact_motion import ExactMotionPlanner
-from planners.reference.exact_sorties import optimal_mission
+from planners.reference.exact_sorties import optimal_mission, optimal_mission_report
 from planners.reference.fasttsp import fast_tsp_open_path
 from planners.reference.held_karp import (
     held_karp,
@@ -94,6 +106,10 @@ class ExactPlanner:
             of 2,151 targets it never improved the hint in 10 s) and fast-tsp gets the budget.
         mission_max_targets: largest target count whose mission (finite tank or battery) is
             solved to optimality (``O(3^(n-1))`` partition; at most 16).
+        objective: ``"time"`` (the mission time) or ``"energy"`` (the mission's Wh: the exact
+            least-energy mission where it applies, else the time plan made to minimise energy).
+        energy_max_orders: most sortie orders the exact energy mission may price (about 0.13 ms
+            each on a busy core); above, ``objective="energy"`` takes the wrapper.
     """
 
     dp_max_targets: int = 16
@@ -104,9 +120,13 @@ class ExactPlanner:
     hint_share: float = 0.25
     cp_sat_max_targets: int = 1_000
     mission_max_targets: int = 14
+    objective: str = "time"
+    energy_max_orders: int = 100_000
     name: str = field(default="exact", init=False)
     #: Missions (a finite tank or battery) are solved here, not by route first, split second.
     handles_limits = True
+    #: Objectives planned natively (``planners.make`` passes them on instead of wrapping).
+    native_objectives = ("time", "energy")
 
     def __post_init__(self) -> None:
         dp_max = check_int(self.dp_max_targets, "dp_max_targets", 1)
@@ -127,6 +147,10 @@ class ExactPlanner:
                 f"(3^{mission_max - 1} subset pairs); use at most 16"
             )
         object.__setattr__(self, "mission_max_targets", mission_max)
+        object.__setattr__(self, "objective", check_objective(self.objective))
+        object.__setattr__(
+            self, "energy_max_orders", check_int(self.energy_max_orders, "energy_max_orders", 1)
+        )
         object.__setattr__(
             self,
             "cp_sat_max_targets",
@@ -144,7 +168,10 @@ class ExactPlanner:
         With a finite tank or battery and at most ``mission_max_targets`` targets, the optimal
         mission (:func:`~planners.reference.exact_sorties.optimal_mission`); above, or when the
         budget runs out first, the open path of this planner split into sorties (not proven).
+        With ``objective="energy"``, :meth:`_plan_energy`.
         """
+        if self.objective == "energy":
+            return self._plan_energy(field, seed=seed, time_limit_s=time_limit_s)
         if not isinstance(field, Field) or not field.drone.limited:
             return self._plan_path(field, seed=seed, time_limit_s=time_limit_s)
         limit = check_time_limit(time_limit_s, None) or self.time_limit_s
@@ -153,13 +180,14 @@ class ExactPlanner:
         reason = f"{field.n_targets} targets > mission_max_targets"
         if field.n_targets <= self.mission_max_targets:
             with watch.solver():
-                tour = optimal_mission(field, watch.started + 0.8 * limit)
-            if tour is not None:
+                found = optimal_mission_report(field, watch.started + 0.8 * limit)
+            if found is not None:
+                tour, proven = found
                 info = {
                     "params": params_of(self),
                     "time_limit_s": limit,
                     "feasible": True,
-                    "optimal": True,
+                    "optimal": proven,
                     "method": "sortie subsets + partition DP",
                     "motion": field.drone.motion,
                     "limits": "native: every subset's best sortie, then the best partition",
@@ -169,6 +197,58 @@ class ExactPlanner:
         left = max(limit - watch.wall_s, 0.01)
         result = route_first_split_second(self._plan_path, field, seed=seed, time_limit_s=left)
         info = {**result.info, "optimal": False, "mission_fallback": reason}
+        return PlanResult(
+            result.tour, watch.wall_s, watch.solver_s + result.solver_time_s, self.name, info
+        )
+
+    def _energy_exact_blocker(self, field: Field) -> str | None:
+        """Why the exact least-energy mission does not apply to ``field`` (``None``: it does)."""
+        if not field.drone.limited:
+            return "no tank or battery: one open path, planned for time"
+        if field.n_targets > self.mission_max_targets:
+            return f"{field.n_targets} targets > mission_max_targets"
+        count = energy_order_count(field)
+        if count > self.energy_max_orders:
+            return f"{count} sortie orders > energy_max_orders"
+        return None
+
+    def _plan_energy(
+        self, field: Field, *, seed: int | None, time_limit_s: float | None
+    ) -> PlanResult:
+        """The least-energy mission where it can be proven, else the wrapped time plan."""
+        # a frozen dataclass's read-only name satisfies the protocol's at run time
+        timed = cast(Planner, dataclasses.replace(self, objective="time"))
+        if not isinstance(field, Field):
+            return EnergyObjective(timed).plan(field, seed=seed, time_limit_s=time_limit_s)
+        check_objective("energy", field)
+        limit = check_time_limit(time_limit_s, None) or self.time_limit_s
+        check_seed(seed)
+        watch = Stopwatch()
+        reason = self._energy_exact_blocker(field)
+        if reason is None:
+            with watch.solver():
+                tour = optimal_energy_mission(field, watch.started + 0.7 * limit)
+            if tour is not None:
+                info: dict[str, Any] = {
+                    "params": params_of(self),
+                    "time_limit_s": limit,
+                    "feasible": True,
+                    "optimal": True,
+                    "objective": "energy",
+                    "energy_path": "exact: every feasible sortie order, then the best partition",
+                    "sortie_orders": energy_order_count(field),
+                    "motion": field.drone.motion,
+                }
+                # the time mission, as the wrapper reports it: its energy bounds this one's
+                with watch.solver():
+                    time_tour = optimal_mission(field, watch.started + 0.9 * limit)
+                if time_tour is not None:
+                    info["time_tour"] = time_tour
+                return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
+            reason = "time limit reached before the exact energy mission finished"
+        left = None if time_limit_s is None else max(limit - watch.wall_s, 0.01)
+        result = EnergyObjective(timed).plan(field, seed=seed, time_limit_s=left)
+        info = {**result.info, "optimal": False, "energy_path": f"wrapper ({reason})"}
         return PlanResult(
             result.tour, watch.wall_s, watch.solver_s + result.solver_time_s, self.name, info
         )

@@ -28,12 +28,13 @@ from collections.abc import Callable
 import numpy as np
 
 from agri_gym.costs import travel_time_matrix
+from agri_gym.energy_costs import battery_j, most_power_w, sorties_energy_j
 from agri_gym.field import Field
 from agri_gym.sorties import LIMIT_RTOL
 from planners.reference.exact_motion import anchor_dp, walk_back
 from planners.reference.held_karp import held_karp_table, held_karp_walk
 
-__all__ = ["optimal_mission"]
+__all__ = ["best_partition", "optimal_mission", "optimal_mission_report", "tank_masks"]
 
 
 def _sortie_times(
@@ -89,7 +90,38 @@ def optimal_mission(field: Field, deadline: float | None = None) -> tuple[int, .
 
     ``None`` when ``deadline`` (a ``time.perf_counter()`` value) passes first. The field must be
     limited (a finite tank or battery) and serviceable
-    (:func:`agri_gym.sorties.check_serviceable`).
+    (:func:`agri_gym.sorties.check_serviceable`). :func:`optimal_mission_report` also says
+    whether the mission is proven optimal.
+    """
+    found = optimal_mission_report(field, deadline)
+    return None if found is None else found[0]
+
+
+def _fits_battery_wh(field: Field, ok: np.ndarray, best: np.ndarray, order_of: Callable) -> int:
+    """Drop from ``ok`` (in place) the subsets whose least-time order is over ``battery_wh``.
+
+    Only the subsets whose least time could bind (at the drone's most power) are priced.
+    Returns how many were dropped.
+    """
+    cap_j = battery_j(field.drone)
+    maybe = np.flatnonzero(ok & (best * most_power_w(field) > cap_j))
+    if maybe.size == 0:
+        return 0
+    targets = field.targets
+    orders = [[int(targets[pos]) for pos in order_of(int(mask))] for mask in maybe.tolist()]
+    over = maybe[sorties_energy_j(field, orders) > cap_j]
+    ok[over] = False
+    return int(over.size)
+
+
+def optimal_mission_report(
+    field: Field, deadline: float | None = None
+) -> tuple[tuple[int, ...], bool] | None:
+    """:func:`optimal_mission` and whether it is proven optimal.
+
+    With ``battery_wh`` (a drone with a power model), a subset whose least-time order is over the
+    battery is not flown as a sortie (its other orders are not searched), so the mission is
+    valid; it is proven optimal only when no subset was dropped so.
     """
     drone = field.drone
     if not drone.limited:
@@ -99,11 +131,41 @@ def optimal_mission(field: Field, deadline: float | None = None) -> tuple[int, .
     others = np.array([k for k in range(n) if k != start], dtype=np.int64)
     m = others.size
     if m == 0:
-        return (field.start,)
+        return (field.start,), True
     found = _sortie_times(field, others, deadline)
     if found is None:
         return None
     best, order_of = found
+    ok, ok_first = tank_masks(field, others)
+    if drone.battery_s is not None:
+        fits = best <= drone.battery_s * (1 + LIMIT_RTOL)
+        ok &= fits
+        ok_first &= fits
+    ok[0] = ok_first[0] = False
+    dropped = 0
+    if drone.battery_wh is not None and drone.has_energy_model:
+        dropped = _fits_battery_wh(field, ok, best, order_of)
+        ok_first &= ok
+    turnaround = drone.turnaround_s
+    cost = np.where(ok, best + turnaround, np.inf)
+    sorties = best_partition(cost, np.where(ok_first, best, np.inf), deadline)
+    if sorties is None:
+        return None
+    targets = field.targets
+    tour = [field.start]
+    for mask in sorties:
+        tour.extend(int(targets[pos]) for pos in order_of(mask))
+        tour.append(field.start)
+    return tuple(tour), dropped == 0
+
+
+def tank_masks(field: Field, others: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which subsets of ``others`` (bitmasks) fit the tank as a later / as the first sortie.
+
+    The first sortie also carries the start's dose; the empty subset fits neither.
+    """
+    m = others.size
+    start = int(field.target_position[field.start])
     sub = np.arange(1 << m)
     dose = field.target_dose_l
     dose_of = np.zeros(1 << m)
@@ -111,22 +173,40 @@ def optimal_mission(field: Field, deadline: float | None = None) -> tuple[int, .
         dose_of += ((sub >> k) & 1) * dose[pos]
     ok = np.ones(1 << m, dtype=bool)
     ok_first = np.ones(1 << m, dtype=bool)
-    if drone.tank_l is not None:
-        cap = drone.tank_l * (1 + LIMIT_RTOL)
+    tank = field.drone.tank_l
+    if tank is not None:
+        cap = tank * (1 + LIMIT_RTOL)
         ok &= dose_of <= cap
         ok_first &= dose_of + dose[start] <= cap
-    if drone.battery_s is not None:
-        fits = best <= drone.battery_s * (1 + LIMIT_RTOL)
-        ok &= fits
-        ok_first &= fits
     ok[0] = ok_first[0] = False
-    turnaround = drone.turnaround_s
-    cost = np.where(ok, best + turnaround, np.inf).tolist()
-    # h[R]: least time of the sorties after the first that serve R, each with its turnaround
-    full = (1 << m) - 1
-    h = [0.0] * (full + 1)
-    choice = [0] * (full + 1)
-    for rest in range(1, full + 1):
+    return ok, ok_first
+
+
+def best_partition(
+    cost: np.ndarray, first_cost: np.ndarray, deadline: float | None = None
+) -> list[int] | None:
+    """The partition of every target into sorties of least total cost (exact, ``O(3^m)``).
+
+    Args:
+        cost: ``cost[T]`` for each subset ``T`` of the ``m`` targets besides the start (a
+            bitmask), the cost of ``T`` flown as a later sortie (``inf`` where it cannot be one).
+        first_cost: the same for ``T`` flown as the first sortie (which also carries the
+            start's dose).
+        deadline: a ``time.perf_counter()`` value; ``None`` is returned once it passes.
+
+    Returns:
+        The sorties' subsets, the first sortie first.
+
+    Raises:
+        ValueError: no partition has a finite cost.
+    """
+    size = cost.shape[0]
+    full = size - 1
+    costs = cost.tolist()
+    # h[R]: least cost of the sorties after the first that serve R
+    h = [0.0] * size
+    choice = [0] * size
+    for rest in range(1, size):
         if deadline is not None and rest & 0xFFF == 0 and time.perf_counter() > deadline:
             return None
         low = rest & -rest
@@ -135,15 +215,14 @@ def optimal_mission(field: Field, deadline: float | None = None) -> tuple[int, .
         sub_t = others_bits
         while True:
             t = sub_t | low
-            value = cost[t] + h[rest ^ t]
+            value = costs[t] + h[rest ^ t]
             if value < best_value:
                 best_value, best_t = value, t
             if sub_t == 0:
                 break
             sub_t = (sub_t - 1) & others_bits
         h[rest], choice[rest] = best_value, best_t
-    first_cost = np.where(ok_first, best, np.inf)
-    rest_cost = np.asarray(h)[full ^ sub]
+    rest_cost = np.asarray(h)[full ^ np.arange(size)]
     first = int(np.argmin(first_cost + rest_cost))
     if not np.isfinite(first_cost[first] + rest_cost[first]):
         raise ValueError("optimal_mission: no mission fits the limits (check_serviceable first)")
@@ -152,9 +231,4 @@ def optimal_mission(field: Field, deadline: float | None = None) -> tuple[int, .
     while rest:
         sorties.append(choice[rest])
         rest ^= choice[rest]
-    targets = field.targets
-    tour = [field.start]
-    for mask in sorties:
-        tour.extend(int(targets[pos]) for pos in order_of(mask))
-        tour.append(field.start)
-    return tuple(tour)
+    return sorties
