@@ -15,36 +15,25 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from bench_energy import FIELDS, bench_field
-
-import planners
 from agri_gym import score_tour
-from planners.ga import SCALE_PARAMS
-
-
-def _make(name: str, objective: str) -> planners.Planner:
-    """The planner as ``scripts/bench_energy.py`` runs it (the long-tour GA settings)."""
-    extra = SCALE_PARAMS if name == "ga" else {}
-    return planners.make(name, objective=objective, **extra)
+from planners.bench.energy import FIELDS, bench_field, make_planner
 
 
 def main() -> None:
     """Print one line per field x planner x objective, then the worst wall / limit."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--limit-s", type=float, default=8.0, help="the budget of every plan")
-    parser.add_argument("--fields", default="2,5,7", help="indices into bench_energy.FIELDS")
+    parser.add_argument(
+        "--fields", default="2,5,7", help="indices into planners.bench.energy.FIELDS"
+    )
     parser.add_argument("--planners", default="greedy,lkh,sa,ga", help="comma-separated names")
     args = parser.parse_args()
     names = args.planners.split(",")
     for name in names:  # warm-up: compile what the planners compile
         for objective in ("time", "energy"):
-            _make(name, objective).plan(bench_field(8, 8, 40.0, 0), seed=0, time_limit_s=1.0)
+            make_planner(name, objective).plan(bench_field(8, 8, 40.0, 0), seed=0, time_limit_s=1.0)
     worst = 0.0
     print("field targets planner objective wall_s wall/limit valid Wh own_time_Wh")
     for index in (int(k) for k in args.fields.split(",")):
@@ -52,7 +41,9 @@ def main() -> None:
         for name in names:
             for objective in ("time", "energy"):
                 t0 = time.perf_counter()
-                result = _make(name, objective).plan(field, seed=0, time_limit_s=args.limit_s)
+                result = make_planner(name, objective).plan(
+                    field, seed=0, time_limit_s=args.limit_s
+                )
                 wall = time.perf_counter() - t0
                 score = score_tour(field, result.tour)
                 own = result.info.get("time_tour")

@@ -12,6 +12,7 @@ from typing import Any
 
 from planners import bench
 from planners.bench import figures
+from planners.cli.energy_command import run_energy_command
 from planners.cli.errors import EXIT_INTERRUPTED, CliError
 from planners.cli.params import build_planner
 from planners.cli.qubo_command import run_qubo_command
@@ -38,6 +39,8 @@ def run_bench_command(args: argparse.Namespace) -> int:
     """Run ``agri-spray bench`` with parsed ``args``; the exit status."""
     if getattr(args, "suite", "fields") == "qubo":
         return run_qubo_command(args)
+    if getattr(args, "suite", "fields") == "energy":
+        return run_energy_command(args)
     quick = bool(args.quick)
     specs = bench.override_params(bench.resolve_specs(args.planners, quick=quick), args.set)
     for spec in specs:

@@ -191,12 +191,14 @@ def _add_bench(sub: Any) -> None:
     )
     bench.add_argument(
         "--suite",
-        choices=("fields", "qubo"),
+        choices=("fields", "qubo", "energy"),
         default="fields",
         help="fields (default): planners on spraying fields; qubo: the general-QUBO suite "
         "guarding the engine (--instances: families qaplib,maxcut,dense or instance names; "
         "--planners: engine,dwave-sa,openjij; --seeds default 0-2; --time-limit default 2 s; "
-        "--set engine.num_sweeps=N for a reproducible work budget; docs/engine.md)",
+        "--set engine.num_sweeps=N for a reproducible work budget; docs/engine.md); energy: "
+        "each planner with objective energy against time on T40 fields (--instances: 0-7 or "
+        "f0-f7; --planners: registry names; --time-limit default 8 s; docs/energy.md)",
     )
     bench.add_argument(
         "--quick",
