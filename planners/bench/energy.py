@@ -20,7 +20,7 @@ import io
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -84,8 +84,12 @@ COLUMNS = (
     "flight_s",
     "mission_s",
     "wall_s",
+    "energy_path",
     "tour",
 )
+#: The field each planner plans once per objective before its first row (not recorded): the
+#: first call's compiles stay out of the rows' wall times and the measured build rates.
+WARM_UP = (8, 8, 40.0, 0)
 
 
 @dataclass(frozen=True)
@@ -178,8 +182,19 @@ def energy_row(
         "flight_s": round(score.flight_time_s, 1) if ok and score else None,
         "mission_s": round(score.mission_time_s, 1) if ok and score else None,
         "wall_s": round(wall, 2),
+        "energy_path": _energy_path(result.info) if objective == "energy" else "",
         "tour": " ".join(str(int(c)) for c in result.tour),
     }
+
+
+def _energy_path(info: Mapping[str, Any]) -> str:
+    """What the energy objective ran: the exact solver's path, or the wrapper's re-split."""
+    if "energy_path" in info:
+        return str(info["energy_path"])
+    polish = info.get("energy_polish")
+    if isinstance(polish, dict):
+        return f"wrapper: re-split {polish.get('resplit')}, {polish.get('reversals')} reversals"
+    return "wrapper"
 
 
 def _save(out: Path, rows: list[dict[str, Any]]) -> None:
@@ -293,6 +308,7 @@ def run_energy(
     *,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
     figure: Path | None = None,
+    warm_up: bool = True,
 ) -> EnergyRun:
     """Run cases x planners x :data:`OBJECTIVES` into ``out`` (resumable), then table and figure.
 
@@ -303,6 +319,7 @@ def run_energy(
         limit_s: every plan's ``time_limit_s``.
         progress: called after each new row with (its number, the total, the row).
         figure: where the figure goes (``None``: not drawn).
+        warm_up: plan :data:`WARM_UP` with each planner before its first new row.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -311,6 +328,7 @@ def run_energy(
     total = len(cases) * len(planner_names) * len(OBJECTIVES)
     count = new = resumed = 0
     interrupted = False
+    warmed: set[str] = set()
     try:
         for case in cases:
             fld: Field | None = None
@@ -321,6 +339,11 @@ def run_energy(
                         resumed += 1
                         continue
                     fld = case.field() if fld is None else fld
+                    if warm_up and name not in warmed:
+                        warmed.add(name)
+                        small = bench_field(*WARM_UP)
+                        for obj in OBJECTIVES:
+                            make_planner(name, obj).plan(small, seed=SEED, time_limit_s=1.0)
                     row = energy_row(case, fld, name, objective, limit_s)
                     rows.append(row)
                     new += 1
