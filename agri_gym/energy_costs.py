@@ -55,11 +55,14 @@ __all__ = [
 #: Degree of the Chebyshev interpolants in mass (error ~1e-13 relative on the T40's 50-90 kg).
 MASS_DEGREE = 12
 #: Seconds per target a stop-and-turn :class:`SortieEnergies` takes to build before one is
-#: measured (about 1.2 ms on a quiet core and 5.5 ms on a busy one at 1,400-1,700 targets).
-BUILD_S_PER_TARGET = 1.5e-3
+#: measured (about 1.2 ms on a quiet core and 5.5 ms on a busy one at 1,400-1,700 targets; 1.5 ms
+#: here made the first energy re-split of a process on a busy core overrun its budget: 2.6 ms
+#: measured at 992 targets).
+BUILD_S_PER_TARGET = 3e-3
 #: Targets below which a build is too short to measure the rate from.
 _MEASURE_FROM = 200
-#: The last measured rate (seconds per target), updated by every large stop-and-turn build.
+#: The last measured rate (seconds per target), updated by every large stop-and-turn build (the
+#: largest of the last three skipped too many re-splits: the load comes and goes).
 _measured_rate = [BUILD_S_PER_TARGET]
 #: Points x nodes priced in one block by the vectorised passes (bounds their memory).
 _POINTS_PER_BLOCK = 2_000_000
@@ -509,8 +512,8 @@ def estimated_build_s(field: Field) -> float:
     """Seconds a :class:`SortieEnergies` of ``field`` is expected to take to build.
 
     Near zero under ``"paper"``; under ``"stop-and-turn"`` the target count times the rate of
-    the last large build in this process (:data:`BUILD_S_PER_TARGET` before one), plus its
-    table for the split. Planners keep this much of their budget for it.
+    the last large build in this process (:data:`BUILD_S_PER_TARGET` before one), x 1.25.
+    Planners keep this much of their budget for it.
     """
     if not field.drone.has_energy_model or field.drone.motion == "paper":
         return 1e-6 * field.n_targets

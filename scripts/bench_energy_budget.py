@@ -3,8 +3,9 @@
 For each benchmark field of ``scripts/bench_energy.py`` (the T40 preset, ``battery_wh``) and
 each planner, plans with ``objective="time"`` and ``objective="energy"`` at ``--limit-s`` and
 prints the wall time over the limit, whether the tour is valid, its energy, and (energy
-objective) the energy of the planner's own time mission it must not exceed. A warm-up plan of a
-small field first, so compile times of the numba kernels are not counted.
+objective) the energy of the planner's own time mission it must not exceed, and where the budget
+went (``info["energy_timing"]``: the planner's share and its wall time, the polish). A warm-up
+plan of a small field first, so compile times of the numba kernels are not counted.
 
 Usage::
 
@@ -35,7 +36,10 @@ def main() -> None:
         for objective in ("time", "energy"):
             make_planner(name, objective).plan(bench_field(8, 8, 40.0, 0), seed=0, time_limit_s=1.0)
     worst = 0.0
-    print("field targets planner objective wall_s wall/limit valid Wh own_time_Wh")
+    print(
+        "field targets planner objective wall_s wall/limit valid Wh own_time_Wh "
+        "[energy: inner limit, inner, polish, wall s; the re-split]"
+    )
     for index in (int(k) for k in args.fields.split(",")):
         field = bench_field(*FIELDS[index])
         for name in names:
@@ -50,9 +54,14 @@ def main() -> None:
                 own_wh = score_tour(field, own).energy_wh if own else float("nan")
                 ratio = wall / args.limit_s
                 worst = max(worst, ratio)
+                timing = result.info.get("energy_timing", {})
+                parts = " ".join(
+                    f"{k}={v:.2f}" for k, v in timing.items() if isinstance(v, (int, float))
+                )
+                resplit = result.info.get("energy_polish", {}).get("resplit", "")
                 print(
                     f"f{index} {field.n_targets} {name} {objective} {wall:.2f} {ratio:.3f} "
-                    f"{score.valid} {score.energy_wh:.1f} {own_wh:.1f}",
+                    f"{score.valid} {score.energy_wh:.1f} {own_wh:.1f} {parts} {resplit}",
                     flush=True,
                 )
     print(f"worst wall/limit: {worst:.3f}")

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from agri_gym.checks import check_time_limit
-from agri_gym.energy_costs import cruise_energy_j_per_m, estimated_build_s, sorties_energy_j
+from agri_gym.energy_costs import cruise_energy_j_per_m, sorties_energy_j
 from agri_gym.field import Field
 from agri_gym.tour import score_tour
 from planners.base import Planner, PlanResult
@@ -149,7 +149,8 @@ def polish_for_energy(
                 sorties[r], energies[r] = new, e
                 changed += 1
         info["reversals"] += changed
-        if changed == 0 or time.perf_counter() + estimated_build_s(field) >= deadline:
+        # the re-split's pass and its sortie energies: neither stops at the deadline once begun
+        if changed == 0 or time.perf_counter() + split_time_s(field) >= deadline:
             break
         order = [field.start, *(c for s in sorties for c in s)]
         resplit = split(field, order, objective="energy", deadline=deadline)
@@ -212,6 +213,10 @@ class EnergyObjective:
         result = self.planner.plan(field, seed=seed, time_limit_s=inner)
         # the planner's own mission, kept so that the gain of the re-split can be checked
         info: dict[str, Any] = {**result.info, "objective": "energy", "time_tour": result.tour}
+        # where the budget went (scripts/bench_energy_budget.py prints it)
+        inner_s = time.perf_counter() - t0
+        timing: dict[str, float | None] = {"inner_limit_s": inner, "inner_s": inner_s}
+        info["energy_timing"] = timing
         tour = result.tour
         if tour and field.drone.limited:
             end = (time.perf_counter() + UNTIMED_POLISH_S) if limit is None else t0 + limit * 0.95
@@ -222,5 +227,7 @@ class EnergyObjective:
                 info["feasible"] = False
                 info["energy_error"] = str(exc)
                 tour = ()
+            timing["polish_s"] = time.perf_counter() - t0 - inner_s
             tour = _no_worse_than(field, tour, result.tour, info)
+        timing["wall_s"] = time.perf_counter() - t0
         return PlanResult(tour, time.perf_counter() - t0, result.solver_time_s, self.name, info)
