@@ -47,6 +47,10 @@ def test_cli_suite_energy_rows_rescore_and_resume(
     # the same command resumes: nothing new runs
     assert main(args) == 0
     assert "0 new rows, 2 resumed" in capsys.readouterr().out
+    # --figures-only draws the figure again from the rows
+    (run / "energy_planning.png").unlink()
+    assert main([*args, "--figures-only"]) == 0
+    assert (run / "energy_planning.png").stat().st_size > 0
 
 
 def test_cli_suite_energy_dry_run_lists_cases_and_refuses_what_it_ignores(
