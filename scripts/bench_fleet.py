@@ -21,6 +21,7 @@ import argparse
 import csv
 import io
 import json
+import resource
 import sys
 import time
 from pathlib import Path
@@ -48,7 +49,7 @@ DRONE = DroneSpec(motion="stop-and-turn", tank_l=20.0, battery_s=900.0, turnarou
 PLANNERS = ("serpentine", "lkh", "fleet-mtsp", "fleet-ortools", "fleet-pyvrp")
 REFERENCES = ("fleet-ortools", "fleet-pyvrp")
 COLUMNS = ("field", "ha", "targets", "planner", "k", "makespan_s", "valid", "conflicts",
-           "wait_s", "wall_s", "budget_s", "start_s")  # fmt: skip
+           "wait_s", "wall_s", "cpu_s", "budget_s", "start_s", "fallback")  # fmt: skip
 
 
 def make_field(name: str) -> Field:
@@ -60,9 +61,9 @@ def make_field(name: str) -> Field:
 
 def run_one(fld: Field, planner: str, k: int, budget: float) -> dict[str, Any]:
     """Plan, re-score and report one row."""
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), _cpu_s()
     result = planners.plan_fleet(fld, planner, k, seed=0, time_limit_s=budget)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
     score = score_fleet(fld, result.tours, fleet=FleetSpec(k), start_s=result.start_s)
     return {
         "field": fld.name,
@@ -75,9 +76,21 @@ def run_one(fld: Field, planner: str, k: int, budget: float) -> dict[str, Any]:
         "conflicts": len(score.conflicts),
         "wait_s": round(sum(score.waits_s), 1),
         "wall_s": round(wall, 2),
+        # CPU seconds of the call (its solver children included): far below wall_s, it waited
+        "cpu_s": round(cpu, 2),
         "budget_s": budget,
         "start_s": " ".join(f"{s:.1f}" for s in result.start_s),
+        "fallback": str(result.info.get("fallback") or ""),
     }
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and its ended children (a forked solver's included)."""
+    own, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def write_rows(out: Path, rows: list[dict[str, Any]]) -> None:
@@ -193,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
             write_rows(args.out, rows)
             print(f"[{i}/{len(todo)}] {f} {p} K={k}: makespan {row['makespan_s']:.0f} s, "
                   f"valid {row['valid']}, conflicts {row['conflicts']}, "
-                  f"wall {row['wall_s']:.1f} s", flush=True)  # fmt: skip
+                  f"wall {row['wall_s']:.1f} s, cpu {row['cpu_s']:.1f} s", flush=True)  # fmt: skip
     except KeyboardInterrupt:
         print("interrupted: the rows so far are kept (rerun to resume)", file=sys.stderr)
     summary = summarise(rows)

@@ -19,6 +19,15 @@ killed when a case runs past ``10 X + 60 s`` (the row says so, the rest go on in
     python scripts/bench_time_limits.py --sizes --parcels all --parcel-limit 2
     python scripts/bench_time_limits.py --sizes --parcels nl-081,debb-092 --daemonic
 
+``--fleet K`` (K >= 2) times the fleet planners instead: ``planners.make(name, n_drones=K)``
+for every name above (a bench label's planner wrapped in :class:`planners.fleet.FleetPlanner`,
+as ``make`` wraps a registry name) plus the native ``fleet-mtsp``, ``fleet-ortools`` and
+``fleet-pyvrp``, on the same sizes and parcels (no special cases), each plan re-scored by
+:func:`agri_gym.score_fleet` (``valid``), its ``info["fallback"]`` in the row:
+
+    python scripts/bench_time_limits.py --fleet 2 --sizes --parcels nl-081,debb-092 \
+        --parcel-limit 1
+
 ``--daemonic`` runs those processes as daemonic ones (as a ``multiprocessing.Pool`` worker
 is), where the reference solvers cannot fork the child their time limits use
 (:mod:`planners.reference.child`).
@@ -48,6 +57,7 @@ import numpy as np
 import planners
 from agri_gym import DroneSpec, Field, score_tour, travel_time_matrix
 from agri_gym.files import atomic_write_text
+from agri_gym.fleet import FleetSpec, score_fleet
 from agri_gym.generators import random_irregular_field, realistic_field
 from agri_gym.geo import read_field
 from agri_gym.public_data import dataset_path
@@ -55,6 +65,7 @@ from planners import bench
 from planners.bench.instances import fresh_field
 from planners.bench.io import JsonlLog
 from planners.bench.parcels import load_parcels
+from planners.fleet import FleetPlanner
 
 RING = Field.from_ascii("S..\n.#.\n...", name="ring-3x3")
 TOLERANCE = 1.1
@@ -90,23 +101,54 @@ def _timed(run: Callable[[], Any]) -> tuple[float, Any, str]:
     return time.perf_counter() - t0, out, ""
 
 
-def planner_cases(sizes: list[int], only: set[str] | None) -> Iterator[dict[str, Any]]:
-    """Every registered planner, its default (paper) settings, on each size's field."""
+def build(label: str, fleet: int = 0) -> Any:
+    """``label``'s planner (a registry name or a bench label); with ``fleet`` K, K drones'."""
+    if fleet and label in planners.FLEET_PLANNERS:
+        return planners.make(label, n_drones=fleet)
+    kw = {"backend": "local"} if label == "qubo" else {}
+    if label in planners.available():
+        return planners.make(label, n_drones=fleet or None, **kw)
+    planner = bench.resolve_specs([label])[0].build()
+    return FleetPlanner(planner, fleet) if fleet else planner
+
+
+def is_valid(field: Field, result: Any, fleet: int = 0) -> bool:
+    """The result re-scored: :func:`score_tour`, or with ``fleet`` K :func:`score_fleet`."""
+    if not fleet:
+        return bool(score_tour(field, result.tour).valid)
+    spec = FleetSpec(fleet)
+    return bool(score_fleet(field, result.tours, fleet=spec, start_s=result.start_s).valid)
+
+
+def fleet_names(names: list[str]) -> list[str]:
+    """``names`` and the native fleet planners (``planners.FLEET_PLANNERS``)."""
+    return [*names, *(n for n in planners.FLEET_PLANNERS if n not in names)]
+
+
+def planner_cases(
+    sizes: list[int], only: set[str] | None, fleet: int = 0
+) -> Iterator[dict[str, Any]]:
+    """Every registered planner, its default (paper) settings, on each size's field.
+
+    With ``fleet`` K: each made for K drones, and the native fleet planners too.
+    """
+    names = list(planners.available())
+    if fleet:
+        names = fleet_names(names)
     for size in sizes:
         field = _field(size)
         limit = LIMITS.get(size, 5.0)
-        for name in planners.available():
+        for name in names:
             if only and name not in only:
                 continue
-            kw = {"backend": "local"} if name == "qubo" else {}
-            planner = planners.make(name, **kw)
+            planner = build(name, fleet)
             with contextlib.suppress(ValueError):
                 planner.plan(RING, seed=0, time_limit_s=0.5)
             wall, result, refused = _timed(
                 lambda p=planner, f=field, lim=limit: p.plan(f, seed=0, time_limit_s=lim)
             )
             row: dict[str, Any] = {
-                "case": f"{name} {size}x{size}",
+                "case": f"{name}{f' K={fleet}' if fleet else ''} {size}x{size}",
                 "limit_s": limit,
                 "wall_s": wall,
             }
@@ -116,8 +158,10 @@ def planner_cases(sizes: list[int], only: set[str] | None) -> Iterator[dict[str,
                 row.update(
                     ratio=wall / limit,
                     ok=wall <= TOLERANCE * limit,
-                    valid=bool(score_tour(field, result.tour).valid),
+                    valid=is_valid(field, result, fleet),
                 )
+                if fleet:
+                    row["fallback"] = str(result.info.get("fallback") or "")
             yield row
 
 
@@ -247,10 +291,11 @@ def _load() -> float:
         return 0.0
 
 
-def _parcel_worker(label: str, fields: list[tuple[str, Field]], limit: float, conn: Any) -> None:
+def _parcel_worker(
+    label: str, fields: list[tuple[str, Field]], limit: float, conn: Any, fleet: int = 0
+) -> None:
     """In a process of its own: build ``label``'s planner, warm it, time it on each field."""
-    spec = bench.resolve_specs([label])[0]
-    planner = spec.build()
+    planner = build(label, fleet) if fleet else bench.resolve_specs([label])[0].build()
     for warm in (RING, RING.with_drone(DroneSpec(motion=PARCEL_MOTION))):
         with contextlib.suppress(ValueError):
             planner.plan(warm, seed=0, time_limit_s=min(limit, 0.5))
@@ -275,7 +320,7 @@ def _parcel_worker(label: str, fields: list[tuple[str, Field]], limit: float, co
                 "cpu_s": cpu,
                 "load_1min": _load(),
                 "reported_s": float(result.wall_time_s),
-                "valid": bool(score_tour(field, result.tour).valid),
+                "valid": is_valid(field, result, fleet),
                 "fallback": str(info.get("fallback") or info.get("fallback_reason") or ""),
                 "in_child": info.get("in_child"),
                 "daemonic": multiprocessing.current_process().daemon,
@@ -285,16 +330,23 @@ def _parcel_worker(label: str, fields: list[tuple[str, Field]], limit: float, co
 
 
 def parcel_cases(
-    names: list[str], fields: list[tuple[str, Field]], limit: float, daemonic: bool
+    names: list[str],
+    fields: list[tuple[str, Field]],
+    limit: float,
+    daemonic: bool,
+    fleet: int = 0,
 ) -> Iterator[dict[str, Any]]:
-    """Each name on each parcel, one process per name (a new one after a killed case)."""
+    """Each name on each parcel, one process per name (a new one after a killed case).
+
+    With ``fleet`` K each name's planner is made for K drones (:func:`build`).
+    """
     ctx = multiprocessing.get_context("spawn")
     for label in names:
         todo = list(fields)
         while todo:
             recv, send = ctx.Pipe(duplex=False)
             proc = ctx.Process(
-                target=_parcel_worker, args=(label, todo, limit, send), daemon=daemonic
+                target=_parcel_worker, args=(label, todo, limit, send, fleet), daemon=daemonic
             )
             proc.start()
             send.close()
@@ -367,24 +419,35 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--parcel-limit", type=float, default=2.0, help="seconds (default 2)")
     ap.add_argument("--daemonic", action="store_true", help="parcel cases in daemonic processes")
+    ap.add_argument(
+        "--fleet",
+        type=int,
+        default=0,
+        metavar="K",
+        help="time K drones' plans (K >= 2): every name made with n_drones=K, and fleet-*",
+    )
     ap.add_argument("--out", type=Path, default=Path("results/time_limits"))
     args = ap.parse_args(argv)
+    if args.fleet and args.fleet < 2:
+        ap.error(f"--fleet needs K >= 2 drones, got {args.fleet}")
     only = {s.strip() for s in args.only.split(",") if s.strip()} or None
     args.out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
-    gens: list[Iterator[dict[str, Any]]] = [planner_cases(args.sizes, only)]
-    if not args.no_special:
+    gens: list[Iterator[dict[str, Any]]] = [planner_cases(args.sizes, only, args.fleet)]
+    if not args.no_special and not args.fleet:
         gens.append(special_cases(only))
     if args.parcels != "none":
-        names = [n for n in cli_names() if not only or n in only]
+        every = fleet_names(cli_names()) if args.fleet else cli_names()
+        names = [n for n in every if not only or n in only]
         fields = load_parcel_fields(args.parcels)
         print(
             f"parcels: {len(fields)} ({fields[0][1].n_targets}..{fields[-1][1].n_targets} "
             f"targets), {len(names)} names, limit {args.parcel_limit:g} s, motion "
-            f"{PARCEL_MOTION}{', daemonic processes' if args.daemonic else ''}",
+            f"{PARCEL_MOTION}{', daemonic processes' if args.daemonic else ''}"
+            f"{f', {args.fleet} drones' if args.fleet else ''}",
             flush=True,
         )
-        gens.append(parcel_cases(names, fields, args.parcel_limit, args.daemonic))
+        gens.append(parcel_cases(names, fields, args.parcel_limit, args.daemonic, args.fleet))
     print(f"{'case':58s} {'limit s':>8s} {'wall s':>8s} {'ratio':>6s}  ok")
     log = JsonlLog(args.out / "rows.jsonl")
     load_start = _load()
@@ -416,6 +479,8 @@ def main(argv: list[str] | None = None) -> int:
         "max_ratio": max(finite, default=0.0),
         "load_1min": {"start": load_start, "end": _load(), "cpus": os.cpu_count()},
     }
+    if args.fleet:
+        summary["fleet_drones"] = args.fleet
     if any("parcel" in r for r in rows):
         table = parcel_summary(rows)
         summary["parcel_table"] = table

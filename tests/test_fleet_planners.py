@@ -144,12 +144,7 @@ def test_the_stagger_removes_the_take_off_conflict() -> None:
     assert score.valid and not score.conflicts, score.problems
 
 
-def test_the_stagger_falls_back_to_flying_one_after_another(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    from planners.fleet import schedule
-
-    monkeypatch.setattr(schedule, "MIN_RUNGS", 0)  # no rung past the deadline
+def test_the_stagger_falls_back_to_flying_one_after_another() -> None:
     fld = Field.rectangle(3, 4)
     tours = minmax_split(fld, [int(c) for c in fld.targets], 2).tours
     starts, score = stagger(fld, tours, FleetSpec(2), deadline=time.perf_counter() - 1)

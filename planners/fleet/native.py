@@ -21,11 +21,26 @@ from agri_gym.checks import check_seed, check_time_budget
 from agri_gym.costs import travel_time_matrix
 from agri_gym.field import Field, check_field
 from agri_gym.fleet import FleetSpec
-from planners.base import PlanResult, Stopwatch, default_budget_s
-from planners.fleet.planner import check_fleet, open_field, plan_from_pieces
+from planners.base import (
+    DENSE_BUDGET_SHARE,
+    PlanResult,
+    Stopwatch,
+    default_budget_s,
+    dense_estimate_s,
+)
+from planners.fleet.planner import (
+    FleetPlan,
+    check_fleet,
+    fleet_plan_from_order,
+    open_field,
+    plan_from_pieces,
+    stagger_reserve_s,
+)
+from planners.fleet.quick_split import pieces_estimate_s, split_estimate_s, sweep_order
 from planners.fleet.split import check_drones
 
 __all__ = [
+    "MIN_SEARCH_SHARE",
     "MS",
     "SEARCH_SHARE",
     "FleetSetup",
@@ -38,6 +53,9 @@ __all__ = [
 MS = 1000.0
 #: Share of the budget the solver gets (the split, the stagger and the scoring have the rest).
 SEARCH_SHARE = 0.6
+#: The least share of the budget the solver gets when the post-processing is estimated to
+#: need more than what :data:`SEARCH_SHARE` leaves.
+MIN_SEARCH_SHARE = 0.3
 
 
 class FleetSetup:
@@ -63,6 +81,24 @@ class FleetSetup:
         check_drones(self.field, fleet.n_drones)
         self.seed = check_seed(seed) or 0
         self.limit_s = check_time_budget(time_limit_s, default_budget_s(self.field.n_targets))
+        #: the post-processing's expected seconds (sortie tables, a re-split, the stagger).
+        self.post_s = (
+            pieces_estimate_s(self.field)
+            + split_estimate_s(self.field)
+            + 2 * stagger_reserve_s(self.field, fleet.n_drones)
+        )
+        #: why the solver is not run ("" when it is): the matrix alone would eat the budget.
+        self.fallback = ""
+        dense = dense_estimate_s(self.field)
+        if dense > DENSE_BUDGET_SHARE * self.limit_s:
+            self.fallback = (
+                f"no solver: the travel-time matrix ({dense:.1f} s expected) does not fit the "
+                f"{self.limit_s:g} s budget; the row-by-row sweep split for the fleet instead"
+            )
+            self.order_pos: np.ndarray = np.zeros(0, dtype=np.int64)
+            self.times_s: np.ndarray = np.zeros((0, 0))
+            self.cost_ms: np.ndarray = np.zeros((0, 0), dtype=np.int64)
+            return
         start = int(self.field.target_position[self.field.start])
         others = np.array([p for p in range(self.field.n_targets) if p != start], dtype=np.int64)
         self.order_pos = np.concatenate([[start], others])
@@ -75,7 +111,12 @@ class FleetSetup:
     @property
     def search_s(self) -> float:
         """Seconds the solver may search."""
-        return max(0.05, SEARCH_SHARE * self.limit_s - self.watch.wall_s)
+        wall = self.watch.wall_s
+        share = SEARCH_SHARE * self.limit_s - wall
+        # less where the post-processing is expected to need more, down to MIN_SEARCH_SHARE
+        # (then the post-processing's cheaper fallbacks take over)
+        least = min(share, MIN_SEARCH_SHARE * self.limit_s)
+        return max(0.05, min(share, max(least, self.limit_s - wall - self.post_s)))
 
     def cells(self, route: list[int]) -> list[int]:
         """Matrix indices (clients) -> target cells."""
@@ -117,7 +158,12 @@ def fleet_result(
         "conflicts": len(plan.score.conflicts),
         "start_s": list(plan.start_s),
         "limits": "route first (the solver's routes), split second per drone",
+        "fallback": "; ".join(n for n in (info.get("fallback", ""), plan.info["fallback"]) if n),
     }
+    return _result(setup, name, plan, info)
+
+
+def _result(setup: FleetSetup, name: str, plan: FleetPlan, info: dict[str, Any]) -> PlanResult:
     return PlanResult(
         plan.tours[0],
         setup.watch.wall_s,
@@ -127,6 +173,26 @@ def fleet_result(
         tours=plan.tours,
         start_s=plan.start_s,
     )
+
+
+def _sweep_result(
+    setup: FleetSetup, name: str, solver_info: dict[str, Any] | None = None
+) -> PlanResult:
+    """The fallback without the solver's routes: the row-by-row sweep, split and staggered."""
+    deadline = setup.watch.started + setup.limit_s
+    order = sweep_order(setup.field)
+    plan = fleet_plan_from_order(setup.field, order, setup.fleet, deadline=deadline)
+    solver_info = solver_info or {}
+    notes = [setup.fallback, solver_info.get("fallback", ""), plan.info.get("fallback", "")]
+    if solver_info:
+        notes.insert(2, "the row-by-row sweep split for the fleet instead")
+    info = {
+        **solver_info,
+        **plan.info,
+        "feasible": plan.score.valid,
+        "fallback": "; ".join(n for n in notes if n),
+    }
+    return _result(setup, name, plan, info)
 
 
 @dataclass
@@ -154,7 +220,11 @@ class NativeFleetPlanner:
     ) -> PlanResult:
         """Plan ``n_drones`` missions of ``field`` within ``time_limit_s`` (the whole call)."""
         setup = fleet_setup(self.n_drones, self.fleet, field, seed, time_limit_s)
+        if setup.fallback:
+            return _sweep_result(setup, self.name)
         routes, info = self.solve(setup)
+        if not any(routes):  # the solver found nothing in time
+            return _sweep_result(setup, self.name, info)
         return fleet_result(setup, self.name, routes, info, resplit=self.resplit)
 
     def solve(self, setup: FleetSetup) -> tuple[list[list[int]], dict[str, Any]]:

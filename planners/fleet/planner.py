@@ -16,6 +16,11 @@ battery lifted (a giant tour; it gets :data:`GIANT_SHARE` of the budget), then
    staggered again;
 5. all of it again on the reversed giant order; the conflict-free plan with the smallest
    scored makespan is kept.
+
+The budget is the whole call's: the giant tour gets less than its share when the split and the
+stagger are estimated to need more, and every step after it reads the one deadline (an exact
+split the time left cannot hold is replaced by a labelled cheaper one, steps 2, 4 and 5 are
+skipped; ``info["fallback"]`` says what was).
 """
 
 from __future__ import annotations
@@ -33,8 +38,14 @@ from agri_gym.field import Field, check_field
 from agri_gym.fleet import FleetScore, FleetSpec, score_fleet
 from planners.base import Planner, PlanResult, Stopwatch, default_budget_s
 from planners.fleet.moves import improve_pieces
-from planners.fleet.schedule import stagger
-from planners.fleet.split import check_drones, minmax_split, piece_mission
+from planners.fleet.quick_split import (
+    pieces_estimate_s,
+    quick_mission,
+    quick_split,
+    split_estimate_s,
+)
+from planners.fleet.schedule import ScoringClock, stagger_plan
+from planners.fleet.split import FleetSplit, check_drones, minmax_split, piece_mission
 
 __all__ = [
     "GIANT_SHARE",
@@ -45,12 +56,17 @@ __all__ = [
     "giant_order",
     "open_field",
     "plan_from_pieces",
+    "stagger_reserve_s",
 ]
 
 #: Share of the budget the wrapped planner gets for the giant tour.
 GIANT_SHARE = 0.4
+#: The least share of the budget the giant tour gets when the later steps need the rest.
+MIN_GIANT_SHARE = 0.15
 #: Share of what is left that the inter-route moves get (the stagger has the rest).
 MOVES_SHARE = 0.5
+#: Scorings of the separation check kept in reserve for the stagger by the earlier steps.
+STAGGER_TRIALS = 4
 #: The moves evaluate whole missions (O(n) each): over this many targets they are skipped.
 MOVES_MAX_TARGETS = 800
 
@@ -105,8 +121,34 @@ def _pieces(order: Sequence[int], bounds: Sequence[int]) -> list[list[int]]:
     return [list(order[a:b]) for a, b in itertools.pairwise(bounds)]
 
 
-def _best_tours(field: Field, pieces: list[list[int]]) -> tuple[tuple[int, ...], ...]:
+def _best_tours(
+    field: Field, pieces: list[list[int]], deadline: float, notes: list[str]
+) -> tuple[tuple[int, ...], ...]:
+    """Each piece's best mission, or (no time for the sortie tables) its greedy one."""
+    need = pieces_estimate_s(field) + stagger_reserve_s(field, len(pieces))
+    if time.perf_counter() + need > deadline:
+        notes.append("greedy sorties per drone (no time for the exact cut)")
+        return tuple(quick_mission(field, [field.start, *p])[1] for p in pieces)
     return tuple(piece_mission(field, [field.start, *p])[1] for p in pieces)
+
+
+def stagger_reserve_s(field: Field, k: int) -> float:
+    """Seconds kept for the stagger: :data:`STAGGER_TRIALS` scorings of a guessed makespan."""
+    if k < 2:
+        return 0.0
+    guess = 2.0 * field.n_targets * field.cell_width_m / field.drone.speed_mps / k
+    return STAGGER_TRIALS * ScoringClock(field, FleetSpec(k)).estimate_s(k, guess)
+
+
+def _split(
+    field: Field, giant: list[int], k: int, deadline: float, notes: list[str], **kw: Any
+) -> FleetSplit:
+    """The exact min-max split, or (no time for it) :func:`quick_split` (noted)."""
+    left = deadline - time.perf_counter()
+    if left < split_estimate_s(field) + stagger_reserve_s(field, k):
+        notes.append("greedy sorties shared out by time (no time for the exact split)")
+        return quick_split(field, giant, k)
+    return minmax_split(field, giant, k, **kw)
 
 
 def fleet_plan_from_order(
@@ -117,13 +159,19 @@ def fleet_plan_from_order(
     deadline: float,
     seed: int | None = None,
 ) -> FleetPlan:
-    """One mission per drone from one giant order (module docstring, steps 1-4).
+    """One mission per drone from one giant order (module docstring, steps 1-5).
+
+    Every step reads ``deadline``: the exact split is estimated first and replaced by
+    :func:`~planners.fleet.quick_split.quick_split` when it would not leave the stagger its
+    reserve; the moves, the re-split, the reversed take-off order and the reversed giant order
+    are each skipped when the time left cannot hold them. What was replaced or skipped is
+    listed in ``info["fallback"]`` ("" when nothing was).
 
     Args:
         field: the field (its drone is every drone's).
         order: the start, then every other target once.
         fleet: the fleet's rules (``n_drones``, separation, station slots).
-        deadline: a ``time.perf_counter()`` reading; the moves and the stagger stop by it.
+        deadline: a ``time.perf_counter()`` reading; every step stops by it.
         seed: the order in which the moves try targets.
 
     Raises:
@@ -136,25 +184,29 @@ def fleet_plan_from_order(
     body = [int(c) for c in order[1:]]
     best: FleetPlan | None = None
     info: dict[str, Any] = {}
+    notes: list[str] = []
     for sense, giant in enumerate(([start, *body], [start, *body[::-1]])):
-        if sense and time.perf_counter() >= deadline:
-            break  # no time for the reversed order
-        first = minmax_split(field, giant, k)
+        need = split_estimate_s(field) + stagger_reserve_s(field, k)
+        if sense and time.perf_counter() + need > deadline:
+            notes.append("reversed giant order skipped")
+            break
+        first = _split(field, giant, k, deadline, notes)
         info.setdefault("split_makespan_s", first.makespan_s)
         pieces = _pieces(giant, first.bounds)
         tours = tuple(first.tours)
         if field.n_targets <= MOVES_MAX_TARGETS:
             now = time.perf_counter()
-            share = MOVES_SHARE * max(0.0, deadline - now) / (2 - sense)
+            left = max(0.0, deadline - now - stagger_reserve_s(field, k) - pieces_estimate_s(field))
+            share = MOVES_SHARE * left / (2 - sense)
             pieces, _, stats = improve_pieces(
                 field, pieces, np.zeros(k), deadline=now + share, rng=rng
             )
             info.setdefault("moves", dataclasses.asdict(stats))
             if stats.kept:
-                tours = _best_tours(field, pieces)
+                tours = _best_tours(field, pieces, deadline, notes)
         else:
             info.setdefault("moves", f"skipped: over {MOVES_MAX_TARGETS} targets")
-        for plan in _staggered(field, tours, fleet, deadline, pieces):
+        for plan in _staggered(field, tours, fleet, deadline, pieces, notes):
             if best is None or _better(plan.score, best.score):
                 best = FleetPlan(plan.tours, plan.start_s, plan.score, info)
                 info["giant_reversed"] = bool(sense)
@@ -164,6 +216,7 @@ def fleet_plan_from_order(
         makespan_s=best.score.makespan_s,
         conflicts=len(best.score.conflicts),
         start_s=list(best.start_s),
+        fallback="; ".join(dict.fromkeys(notes)),
     )
     return best
 
@@ -178,10 +231,12 @@ def plan_from_pieces(
 ) -> FleetPlan:
     """Each drone's targets (in visiting order) -> missions and a conflict-free stagger.
 
-    Each piece becomes its best mission (:func:`~planners.fleet.split.piece_mission`), then it
-    is staggered in piece order and in reverse; with ``resplit`` the pieces' concatenation is
-    also re-split with the take-off offsets. The conflict-free plan with the least scored
-    makespan is kept.
+    Each piece becomes its best mission (:func:`~planners.fleet.split.piece_mission`; the
+    greedy :func:`~planners.fleet.quick_split.quick_mission` when the deadline cannot hold the
+    sortie tables), then it is staggered in piece order and in reverse; with ``resplit`` the
+    pieces' concatenation is also re-split with the take-off offsets. The conflict-free plan
+    with the least scored makespan is kept; what was replaced or skipped for the deadline is
+    in its ``info["fallback"]``.
 
     Raises:
         ValueError: not one non-empty piece per drone, or a piece no mission can fly.
@@ -189,14 +244,16 @@ def plan_from_pieces(
     if len(pieces) != fleet.n_drones or any(len(p) == 0 for p in pieces):
         raise ValueError(f"need {fleet.n_drones} non-empty pieces, got {len(pieces)}")
     lists = [[int(c) for c in p] for p in pieces]
-    tours = _best_tours(field, lists)
+    notes: list[str] = []
+    tours = _best_tours(field, lists, deadline, notes)
     if any(not t for t in tours):
         raise ValueError("a piece cannot be flown within the tank and the battery")
-    plans = _staggered(field, tours, fleet, deadline, lists, resplit=resplit)
+    plans = _staggered(field, tours, fleet, deadline, lists, notes, resplit=resplit)
     best = plans[0]
     for plan in plans[1:]:
         if _better(plan.score, best.score):
             best = plan
+    best.info["fallback"] = "; ".join(dict.fromkeys(notes))
     return best
 
 
@@ -211,23 +268,41 @@ def _staggered(
     fleet: FleetSpec,
     deadline: float,
     pieces: list[list[int]],
+    notes: list[str],
     *,
     resplit: bool = True,
 ) -> list[FleetPlan]:
-    """The tours staggered in piece order (and re-split with the offsets), and in reverse."""
+    """The tours staggered in piece order (and re-split with the offsets), and in reverse.
+
+    The re-split and the reversed take-off order run only when the time left holds them
+    (their skips and the stagger's own fallbacks are added to ``notes``).
+    """
     k = len(tours)
     out = []
-    starts, score = stagger(field, tours, fleet, deadline=deadline)
-    out.append(FleetPlan(tours, starts, score, {"takeoff_order": "pieces"}))
-    if resplit and k > 1 and any(starts) and time.perf_counter() < deadline:
-        merged = [field.start, *(c for p in pieces for c in p)]
-        again = tuple(minmax_split(field, merged, k, offsets_s=starts).tours)
-        starts2, score2 = stagger(field, again, fleet, deadline=deadline)
-        out.append(FleetPlan(again, starts2, score2, {"takeoff_order": "pieces, re-split"}))
-    if k > 1 and time.perf_counter() < deadline:  # the farthest piece first
-        back, score3 = stagger(field, tours[::-1], fleet, deadline=deadline)
-        out.append(FleetPlan(tours, back[::-1], _rescore(field, tours, fleet, back[::-1], score3),
-                             {"takeoff_order": "reversed"}))  # fmt: skip
+    first = stagger_plan(field, tours, fleet, deadline=deadline)
+    starts = first.start_s
+    out.append(FleetPlan(tours, starts, first.score, {"takeoff_order": "pieces"}))
+    if first.fallback:
+        notes.append(first.fallback)
+    reserve = stagger_reserve_s(field, k)
+    if resplit and k > 1 and any(starts):
+        if time.perf_counter() + split_estimate_s(field) + reserve <= deadline:
+            merged = [field.start, *(c for p in pieces for c in p)]
+            again = tuple(minmax_split(field, merged, k, offsets_s=starts).tours)
+            second = stagger_plan(field, again, fleet, deadline=deadline)
+            out.append(FleetPlan(again, second.start_s, second.score,
+                                 {"takeoff_order": "pieces, re-split"}))  # fmt: skip
+        else:
+            notes.append("re-split with the take-off offsets skipped")
+    if k > 1 and time.perf_counter() + reserve <= deadline:  # the farthest piece first
+        third = stagger_plan(field, tours[::-1], fleet, deadline=deadline)
+        back = third.start_s
+        if not third.fallback and time.perf_counter() + reserve / STAGGER_TRIALS <= deadline:
+            out.append(FleetPlan(tours, back[::-1],
+                                 _rescore(field, tours, fleet, back[::-1], third.score),
+                                 {"takeoff_order": "reversed"}))  # fmt: skip
+    elif k > 1:
+        notes.append("reversed take-off order skipped")
     return out
 
 
@@ -274,7 +349,10 @@ class FleetPlanner:
         check_drones(field, self.n_drones)
         watch = Stopwatch()
         deadline = watch.started + limit
-        giant = self.planner.plan(open_field(field), seed=seed, time_limit_s=GIANT_SHARE * limit)
+        # the giant's share, less where the split and the stagger are expected to need more
+        post = split_estimate_s(field) + stagger_reserve_s(field, self.n_drones)
+        giant_s = min(GIANT_SHARE * limit, max(MIN_GIANT_SHARE * limit, limit - post))
+        giant = self.planner.plan(open_field(field), seed=seed, time_limit_s=giant_s)
         info: dict[str, Any] = {"giant": dict(giant.info), "n_drones": self.n_drones}
         with watch.solver():
             if giant.tour:

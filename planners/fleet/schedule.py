@@ -4,12 +4,19 @@ The tours are fixed; what is left to choose is when each drone takes off. Drone 
 each next drone takes the earliest of a growing ladder of take-off times after the previous
 one (``gap`` = the time to fly one separation, times 1, 2, 3, 4, 6, 8, ...) for which
 :func:`agri_gym.score_fleet` finds no conflict among the drones scheduled so far (the station's
-queue, waits included, is the scorer's; the first :data:`MIN_RUNGS` rungs are tried even
-past the deadline). If none of the ladder works, seeded random take-offs
+queue, waits included, is the scorer's). If none of the ladder works, seeded random take-offs
 within one first sortie (or the ladder's span) of the previous drone's are tried until
-:data:`RANDOM_TRIES` or the deadline; if none works either, the drone takes off once every
-earlier drone has landed for good, which no conflict can follow: the plan is conflict-free by
-construction, and the final :func:`~agri_gym.score_fleet` says so.
+:data:`RANDOM_TRIES`; if none works either, the drone takes off once every earlier drone has
+landed for good, which no conflict can follow: the plan is conflict-free by construction, and
+the final :func:`~agri_gym.score_fleet` says so.
+
+The deadline is the whole stagger's: a scoring's cost grows with the drones' flight time
+(the scorer samples every pair of drones along it), so each trial is estimated first
+(:class:`ScoringClock`, from the scorings already timed) and not started when it would end
+past the deadline; the drones left then take off one after another (recorded in
+:attr:`Stagger.fallback`). A last drone that takes off after the others have landed needs no
+separation check, so the final score of such a plan is the scorer's without one (its makespan
+and validity are the same, and it costs one scoring of each tour alone).
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ import numpy as np
 from agri_gym.field import Field
 from agri_gym.fleet import FleetScore, FleetSpec, score_fleet
 
-__all__ = ["LADDER", "stagger"]
+__all__ = ["LADDER", "ScoringClock", "Stagger", "stagger", "stagger_plan"]
 
 #: Multiples of the separation gap tried as a drone's take-off after the previous drone's.
 LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256)
@@ -31,16 +38,144 @@ LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256)
 MIN_GAP_S = 0.5
 #: Random take-offs tried once the ladder fails.
 RANDOM_TRIES = 48
-#: Rungs of the ladder tried even past the deadline (a plan late by a few scorings beats one
-#: whose drones fly one after another).
-MIN_RUNGS = 14
+#: Seconds per drone and sampled instant of the separation check before one was timed
+#: (measured ~0.8-1.8 us on the loaded 2-core machine; rounded up).
+SAMPLE_S = 2.5e-6
+#: Safety factor on an estimated scoring.
+ESTIMATE_MARGIN = 1.25
 
 
-def _score(
+class ScoringClock:
+    """Estimates what one :func:`agri_gym.score_fleet` with the separation check costs.
+
+    The check samples each drone every ``step`` seconds of the makespan; the cost per drone
+    and instant starts at :data:`SAMPLE_S` and is updated from every scoring timed here.
+
+    Args:
+        field: the field.
+        fleet: the fleet's rules (its separation and sampling step).
+    """
+
+    def __init__(self, field: Field, fleet: FleetSpec) -> None:
+        speed = field.drone.speed_mps
+        sep = max(fleet.separation_m, 1e-9)
+        self.step_s = fleet.step_s or min(0.1, sep / (16.0 * speed))
+        self.per_sample_s = SAMPLE_S
+        self.fixed_s = 0.0
+
+    def estimate_s(self, n_drones: int, makespan_s: float) -> float:
+        """Seconds one scoring of ``n_drones`` over ``makespan_s`` is expected to take."""
+        samples = n_drones * (makespan_s / self.step_s + 2.0)
+        return ESTIMATE_MARGIN * (self.fixed_s + samples * self.per_sample_s)
+
+    def score(
+        self, field: Field, tours: Sequence[tuple[int, ...]], fleet: FleetSpec, starts: list[float]
+    ) -> FleetScore:
+        """:func:`agri_gym.score_fleet` of ``tours`` at ``starts``, timed (to learn the rate)."""
+        spec = dataclasses.replace(fleet, n_drones=len(tours))
+        t0 = time.perf_counter()
+        out = score_fleet(field, list(tours), fleet=spec, start_s=starts)
+        spent = time.perf_counter() - t0
+        samples = len(tours) * (out.makespan_s / self.step_s + 2.0)
+        if np.isfinite(samples) and samples > 0:
+            self.per_sample_s = max(SAMPLE_S / 4, spent / samples)
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Stagger:
+    """A stagger's result.
+
+    Attributes:
+        start_s: each drone's take-off time.
+        score: the plan's :class:`agri_gym.FleetScore`.
+        fallback: why some drones take off one after another ("" when none does).
+    """
+
+    start_s: tuple[float, ...]
+    score: FleetScore
+    fallback: str
+
+
+def _alone(
     field: Field, tours: Sequence[tuple[int, ...]], fleet: FleetSpec, starts: list[float]
 ) -> FleetScore:
-    spec = dataclasses.replace(fleet, n_drones=len(tours))
+    """The score without the separation check (the drones' schedule, waits and makespan)."""
+    spec = dataclasses.replace(fleet, n_drones=len(tours), separation_m=0.0)
     return score_fleet(field, list(tours), fleet=spec, start_s=starts)
+
+
+def stagger_plan(
+    field: Field,
+    tours: Sequence[tuple[int, ...]],
+    fleet: FleetSpec,
+    *,
+    deadline: float,
+    seed: int = 0,
+) -> Stagger:
+    """Each drone's take-off time (module docstring), the plan's score and any fallback.
+
+    Args:
+        field: the field.
+        tours: one tour per drone (drone order is take-off order).
+        fleet: the rules (separation, station slots); its ``n_drones`` is ``len(tours)``.
+        deadline: a ``time.perf_counter()`` reading; no scoring is started that is expected
+            to end after it (the drones left then take off one after another).
+        seed: the random take-offs' seed.
+    """
+    rng = np.random.default_rng(seed)
+    k = len(tours)
+    if fleet.separation_m <= 0 or k == 1:
+        starts = [0.0] * k
+        return Stagger(tuple(starts), _alone(field, tours, fleet, starts), "")
+    clock = ScoringClock(field, fleet)
+    gap = max(MIN_GAP_S, fleet.separation_m / field.drone.speed_mps)
+    alone = [_alone(field, [t], fleet, [0.0]).makespan_s for t in tours]
+    starts = [0.0]
+    last: FleetScore | None = None  # the real score of the last conflict-free prefix
+    late: list[int] = []
+    for r in range(1, k):
+        chosen = None
+        prefix = tours[: r + 1]
+
+        def affordable(trial: list[float], n: int = r + 1) -> bool:
+            span = max(s + a for s, a in zip(trial, alone[:n], strict=True))
+            cost = clock.estimate_s(n, span)
+            return time.perf_counter() + cost <= deadline
+
+        for step in LADDER:
+            trial = [*starts, starts[-1] + step * gap]
+            if not affordable(trial):
+                break
+            score = clock.score(field, prefix, fleet, trial)
+            if not score.conflicts:
+                chosen, last = trial[-1], score
+                break
+        span = max(LADDER[-1] * gap, _first_sortie_s(field, tours[r]))
+        for _ in range(RANDOM_TRIES if chosen is None else 0):
+            trial = [*starts, starts[-1] + gap + float(rng.uniform(0.0, span))]
+            if not affordable(trial):
+                break
+            score = clock.score(field, prefix, fleet, trial)
+            if not score.conflicts:
+                chosen, last = trial[-1], score
+                break
+        if chosen is None:  # after every earlier drone is done: nothing left in the air
+            done = _alone(field, tours[:r], fleet, starts).makespan_s
+            chosen = max(done, starts[-1]) + gap
+            late.append(r)
+            last = None
+        starts.append(chosen)
+    fallback = ""
+    if late:
+        fallback = (
+            f"drone(s) {', '.join(str(r + 1) for r in late)} take off after the earlier ones "
+            "land (no conflict-free stagger found within the deadline)"
+        )
+    if last is not None:  # the last drone's accepted trial scored the whole plan
+        return Stagger(tuple(starts), last, fallback)
+    # the last drone flies alone: the earlier ones were checked, no separation check is left
+    return Stagger(tuple(starts), _alone(field, tours, fleet, starts), fallback)
 
 
 def stagger(
@@ -51,7 +186,7 @@ def stagger(
     deadline: float,
     seed: int = 0,
 ) -> tuple[tuple[float, ...], FleetScore]:
-    """Each drone's take-off time (module docstring) and the plan's :class:`FleetScore`.
+    """Each drone's take-off time and the plan's :class:`FleetScore` (:func:`stagger_plan`).
 
     Args:
         field: the field.
@@ -61,35 +196,8 @@ def stagger(
             the earlier ones to land.
         seed: the random take-offs' seed.
     """
-    rng = np.random.default_rng(seed)
-    starts = [0.0]
-    if fleet.separation_m <= 0 or len(tours) == 1:
-        starts = [0.0] * len(tours)
-        return tuple(starts), _score(field, tours, fleet, starts)
-    gap = max(MIN_GAP_S, fleet.separation_m / field.drone.speed_mps)
-    for r in range(1, len(tours)):
-        chosen = None
-        prefix = tours[: r + 1]
-        for rung, step in enumerate(LADDER):
-            if rung >= MIN_RUNGS and time.perf_counter() >= deadline:
-                break
-            trial = [*starts, starts[-1] + step * gap]
-            if not _score(field, prefix, fleet, trial).conflicts:
-                chosen = trial[-1]
-                break
-        span = max(LADDER[-1] * gap, _first_sortie_s(field, tours[r]))
-        for _ in range(RANDOM_TRIES if chosen is None else 0):
-            if time.perf_counter() >= deadline:
-                break
-            trial = [*starts, starts[-1] + gap + float(rng.uniform(0.0, span))]
-            if not _score(field, prefix, fleet, trial).conflicts:
-                chosen = trial[-1]
-                break
-        if chosen is None:  # after every earlier drone is done: nothing left in the air
-            done = _score(field, tours[:r], fleet, starts).makespan_s
-            chosen = max(done, starts[-1]) + gap
-        starts.append(chosen)
-    return tuple(starts), _score(field, tours, fleet, starts)
+    out = stagger_plan(field, tours, fleet, deadline=deadline, seed=seed)
+    return out.start_s, out.score
 
 
 def _first_sortie_s(field: Field, tour: tuple[int, ...]) -> float:

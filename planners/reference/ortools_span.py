@@ -4,18 +4,25 @@ K vehicles leave the depot (the station) and end anywhere (the way back is free)
 dimension accumulates the travel time of :func:`agri_gym.costs.travel_time_matrix` (ms) and
 ``SetGlobalSpanCostCoefficient`` prices the longest route above the total, so the search
 (path-cheapest-arc, then guided local search until the time limit) minimises the makespan.
-The routes are flown by :mod:`planners.fleet.native` (sorties, stagger, score).
+The search runs in a child process (:mod:`planners.reference.child`) killed just past its time
+limit (its first solution can take longer than the limit at 3,000+ targets); without routes by
+then the planner falls back to the row-by-row sweep (``info["fallback"]``). The routes are
+flown by :mod:`planners.fleet.native` (sorties, stagger, score).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from planners.fleet.native import FleetSetup, NativeFleetPlanner
+from planners.reference.child import Send, run_in_child
 
 __all__ = ["ORToolsSpanPlanner"]
 
+#: Seconds past its own time limit the solver's child process is given before it is killed.
+CHILD_GRACE_S = 0.05
 #: The span cost per ms of the longest route, against 1 per ms of the total.
 SPAN_COEFFICIENT = 100
 
@@ -43,14 +50,14 @@ class ORToolsSpanPlanner(NativeFleetPlanner):
         params.local_search_metaheuristic = (
             routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
         )
-        params.time_limit.FromMilliseconds(max(50, int(setup.search_s * 1000)))
-        with setup.watch.solver():
+        limit_ms = max(50, int(setup.search_s * 1000))
+        params.time_limit.FromMilliseconds(limit_ms)
+        deadline = time.perf_counter() + setup.search_s + CHILD_GRACE_S
+
+        def work(send: Send) -> None:
             solution = routing.SolveWithParameters(params)
-        info: dict[str, Any] = {"params": {"span_coefficient": SPAN_COEFFICIENT}}
-        if solution is None:
-            info["solver"] = "no solution in time: one target per drone in order"
-            routes = [list(range(1 + r, n, k)) for r in range(k)]
-        else:
+            if solution is None:
+                return
             routes = []
             for v in range(k):
                 idx, route = routing.Start(v), []
@@ -60,5 +67,21 @@ class ORToolsSpanPlanner(NativeFleetPlanner):
                         route.append(node)
                     idx = solution.Value(routing.NextVar(idx))
                 routes.append(route)
-            info["objective_ms"] = int(solution.ObjectiveValue())
+            send((routes, int(solution.ObjectiveValue())))
+
+        with setup.watch.solver():
+            outcome = run_in_child(work, deadline)
+        info: dict[str, Any] = {
+            "params": {"span_coefficient": SPAN_COEFFICIENT, "time_limit_ms": limit_ms},
+            "in_child": outcome.in_child,
+        }
+        if outcome.error:
+            info["error"] = outcome.error
+        if outcome.latest is None:
+            info["fallback"] = (
+                "OR-Tools returned no routes within its "
+                f"{setup.search_s:.2f} s{' (killed)' if outcome.killed else ''}"
+            )
+            return [], info
+        routes, info["objective_ms"] = outcome.latest
         return routes, info
