@@ -21,6 +21,7 @@ own condition); the plan is re-scored by :func:`agri_gym.score_fleet` as any oth
 from __future__ import annotations
 
 import itertools
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -33,6 +34,7 @@ from planners.fleet.split import FleetSplit
 __all__ = [
     "PIECES_S_PER_TARGET",
     "SPLIT_S_PER_TARGET",
+    "load_factor",
     "pieces_estimate_s",
     "quick_mission",
     "quick_split",
@@ -51,18 +53,31 @@ PIECES_S_PER_TARGET = {"stop-and-turn": 0.8e-3, "paper": 0.2e-3}
 MAX_HALVINGS = 64
 
 
+def load_factor() -> float:
+    """How much slower than alone this machine runs now: the load average per CPU, at least 1.
+
+    The per-target costs are CPU seconds; on a shared machine a stage's wall time is that
+    much longer, and the budget is wall-clock.
+    """
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # no load average on this platform
+        return 1.0
+    return max(1.0, load / (os.cpu_count() or 1))
+
+
 def split_estimate_s(field: Field) -> float:
     """Expected seconds of one :func:`~planners.fleet.split.minmax_split` of ``field``."""
     if not field.drone.limited:
-        return 0.1 * SPLIT_S_PER_TARGET["paper"] * field.n_targets
-    return SPLIT_S_PER_TARGET[field.drone.motion] * field.n_targets
+        return 0.1 * SPLIT_S_PER_TARGET["paper"] * field.n_targets * load_factor()
+    return SPLIT_S_PER_TARGET[field.drone.motion] * field.n_targets * load_factor()
 
 
 def pieces_estimate_s(field: Field) -> float:
     """Expected seconds of :func:`~planners.fleet.split.piece_mission` over all the pieces."""
     if not field.drone.limited:
         return 0.0
-    return PIECES_S_PER_TARGET[field.drone.motion] * field.n_targets
+    return PIECES_S_PER_TARGET[field.drone.motion] * field.n_targets * load_factor()
 
 
 def sweep_order(field: Field) -> list[int]:

@@ -4,11 +4,13 @@ The tours are fixed; what is left to choose is when each drone takes off. Drone 
 each next drone takes the earliest of a growing ladder of take-off times after the previous
 one (``gap`` = the time to fly one separation, times 1, 2, 3, 4, 6, 8, ...) for which
 :func:`agri_gym.score_fleet` finds no conflict among the drones scheduled so far (the station's
-queue, waits included, is the scorer's). If none of the ladder works, seeded random take-offs
-within one first sortie (or the ladder's span) of the previous drone's are tried until
-:data:`RANDOM_TRIES`; if none works either, the drone takes off once every earlier drone has
-landed for good, which no conflict can follow: the plan is conflict-free by construction, and
-the final :func:`~agri_gym.score_fleet` says so.
+queue, waits included, is the scorer's); when the time left cannot hold the whole ladder, a
+few rungs spread over it (:data:`SPARSE_RUNGS`) are tried, then the rungs between the last
+conflicting one and the first conflict-free one are bisected for an earlier one. If none of
+the ladder works, seeded random take-offs within one first sortie (or the ladder's span) of
+the previous drone's are tried until :data:`RANDOM_TRIES`; if none works either, the drone
+takes off once every earlier drone has landed for good, which no conflict can follow: the
+plan is conflict-free by construction, and the final :func:`~agri_gym.score_fleet` says so.
 
 The deadline is the whole stagger's: a scoring's cost grows with the drones' flight time
 (the scorer samples every pair of drones along it), so each trial is estimated first
@@ -29,6 +31,7 @@ import numpy as np
 
 from agri_gym.field import Field
 from agri_gym.fleet import FleetScore, FleetSpec, score_fleet
+from planners.fleet.quick_split import load_factor
 
 __all__ = ["LADDER", "ScoringClock", "Stagger", "stagger", "stagger_plan"]
 
@@ -36,6 +39,8 @@ __all__ = ["LADDER", "ScoringClock", "Stagger", "stagger", "stagger_plan"]
 LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256)
 #: The least gap (seconds) between two take-offs.
 MIN_GAP_S = 0.5
+#: The rungs tried first when the time left cannot hold the whole ladder (then bisected).
+SPARSE_RUNGS = (0, 3, 7, 11, 13, 15)
 #: Random take-offs tried once the ladder fails.
 RANDOM_TRIES = 48
 #: Seconds per drone and sampled instant of the separation check before one was timed
@@ -60,7 +65,7 @@ class ScoringClock:
         speed = field.drone.speed_mps
         sep = max(fleet.separation_m, 1e-9)
         self.step_s = fleet.step_s or min(0.1, sep / (16.0 * speed))
-        self.per_sample_s = SAMPLE_S
+        self.per_sample_s = SAMPLE_S * load_factor()
         self.fixed_s = 0.0
 
     def estimate_s(self, n_drones: int, makespan_s: float) -> float:
@@ -143,14 +148,36 @@ def stagger_plan(
             cost = clock.estimate_s(n, span)
             return time.perf_counter() + cost <= deadline
 
-        for step in LADDER:
-            trial = [*starts, starts[-1] + step * gap]
+        def trial_at(rung: int) -> list[float]:
+            return [*starts, starts[-1] + LADDER[rung] * gap]
+
+        worst = trial_at(len(LADDER) - 1)
+        left = deadline - time.perf_counter()
+        if left >= len(LADDER) * clock.estimate_s(r + 1, max(worst[-1], 0) + max(alone)):
+            rungs = list(range(len(LADDER)))  # time for the whole ladder, in order
+        else:  # short of time: every few rungs, then back down between a miss and a hit
+            rungs = list(SPARSE_RUNGS)
+        missed, hit = -1, -1
+        for rung in rungs:
+            trial = trial_at(rung)
             if not affordable(trial):
                 break
             score = clock.score(field, prefix, fleet, trial)
             if not score.conflicts:
-                chosen, last = trial[-1], score
+                chosen, last, hit = trial[-1], score, rung
                 break
+            missed = rung
+        if chosen is not None and rungs == list(SPARSE_RUNGS):
+            while hit - missed > 1:  # bisect for an earlier conflict-free rung
+                mid = (missed + hit) // 2
+                trial = trial_at(mid)
+                if not affordable(trial):
+                    break
+                score = clock.score(field, prefix, fleet, trial)
+                if score.conflicts:
+                    missed = mid
+                else:
+                    hit, chosen, last = mid, trial[-1], score
         span = max(LADDER[-1] * gap, _first_sortie_s(field, tours[r]))
         for _ in range(RANDOM_TRIES if chosen is None else 0):
             trial = [*starts, starts[-1] + gap + float(rng.uniform(0.0, span))]
