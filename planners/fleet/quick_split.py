@@ -43,12 +43,12 @@ __all__ = [
 ]
 
 #: Seconds per target of one exact split (the sortie table and the bisection), per motion
-#: model (measured on the loaded 2-core machine: ~0.9 ms under stop-and-turn at 3,471 targets;
-#: rounded up).
-SPLIT_S_PER_TARGET = {"stop-and-turn": 1.2e-3, "paper": 0.3e-3}
+#: model (CPU seconds measured on the 2-core machine: 0.75-1.1 ms under stop-and-turn at
+#: 1,364-3,471 targets).
+SPLIT_S_PER_TARGET = {"stop-and-turn": 0.9e-3, "paper": 0.3e-3}
 #: Seconds per target of the pieces' sortie tables (:func:`~planners.fleet.split.piece_mission`
 #: over every piece: ~0.65 ms under stop-and-turn).
-PIECES_S_PER_TARGET = {"stop-and-turn": 0.8e-3, "paper": 0.2e-3}
+PIECES_S_PER_TARGET = {"stop-and-turn": 0.6e-3, "paper": 0.2e-3}
 #: Halvings of an over-long sortie before :func:`quick_mission` gives up.
 MAX_HALVINGS = 64
 
