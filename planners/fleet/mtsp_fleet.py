@@ -6,7 +6,9 @@ longest as short as possible; a closed route is the right picture of a drone who
 all come home. Each route is then flown as the project flies any drone's targets
 (:func:`planners.fleet.plan_from_pieces`: its best cut into sorties, the stagger, and the
 re-split of the routes' concatenation with the take-off offsets), re-scored by
-:func:`agri_gym.score_fleet`.
+:func:`agri_gym.score_fleet`. Routes whose longest travel time alone exceeds the row-by-row
+sweep's greedy makespan (a search cut short on a big field) give way to the sweep, said in
+``info["fallback"]``.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ class FleetMTSPPlanner(NativeFleetPlanner):
 
     name: ClassVar[str] = "fleet-mtsp"
     resplit: ClassVar[bool] = True
+    sweep_guard: ClassVar[bool] = True
 
     def solve(self, setup: FleetSetup) -> tuple[list[list[int]], dict[str, Any]]:
         """The routes (module docstring)."""

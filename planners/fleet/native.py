@@ -36,7 +36,13 @@ from planners.fleet.planner import (
     plan_from_pieces,
     stagger_reserve_s,
 )
-from planners.fleet.quick_split import pieces_estimate_s, split_estimate_s, sweep_order
+from planners.fleet.quick_split import (
+    load_factor,
+    pieces_estimate_s,
+    quick_split,
+    split_estimate_s,
+    sweep_order,
+)
 from planners.fleet.split import check_drones
 
 __all__ = [
@@ -87,9 +93,10 @@ class FleetSetup:
             + split_estimate_s(self.field)
             + 2 * stagger_reserve_s(self.field, fleet.n_drones)
         )
-        #: why the solver is not run ("" when it is): the matrix alone would eat the budget.
+        #: why the solver is not run ("" when it is): the matrix alone would eat the budget
+        #: (its estimate scaled by the machine's load, as the split's).
         self.fallback = ""
-        dense = dense_estimate_s(self.field)
+        dense = dense_estimate_s(self.field) * load_factor()
         if dense > DENSE_BUDGET_SHARE * self.limit_s:
             self.fallback = (
                 f"no solver: the travel-time matrix ({dense:.1f} s expected) does not fit the "
@@ -175,6 +182,26 @@ def _result(setup: FleetSetup, name: str, plan: FleetPlan, info: dict[str, Any])
     )
 
 
+def _worse_than_sweep(setup: FleetSetup, routes: list[list[int]]) -> str:
+    """Why the solver's routes lose to the row-by-row sweep for sure ("" when they may not).
+
+    A route's travel time alone (its open path on the matrix) never exceeds its mission time,
+    so a longest route above the sweep's greedy split's makespan (a few scorings) cannot win.
+    """
+    times = setup.times_s
+    longest = max(
+        (float(times[[0, *r[:-1]], r].sum()) for r in routes if r),
+        default=0.0,
+    )
+    sweep = quick_split(setup.field, sweep_order(setup.field), setup.fleet.n_drones)
+    if longest <= sweep.makespan_s:
+        return ""
+    return (
+        f"the solver's longest route ({longest:.0f} s of travel alone) is longer than the "
+        f"row-by-row sweep's whole mission ({sweep.makespan_s:.0f} s)"
+    )
+
+
 def _sweep_result(
     setup: FleetSetup, name: str, solver_info: dict[str, Any] | None = None
 ) -> PlanResult:
@@ -211,6 +238,9 @@ class NativeFleetPlanner:
     name: ClassVar[str] = "fleet"
     #: re-split the routes' concatenation with the take-off offsets (the project's own split).
     resplit: ClassVar[bool] = False
+    #: fly the row-by-row sweep instead of routes that cannot beat it (the project's planner;
+    #: a reference's routes are its own, however poor).
+    sweep_guard: ClassVar[bool] = False
 
     def __post_init__(self) -> None:
         self.fleet = check_fleet(self.n_drones, self.fleet)
@@ -225,6 +255,9 @@ class NativeFleetPlanner:
         routes, info = self.solve(setup)
         if not any(routes):  # the solver found nothing in time
             return _sweep_result(setup, self.name, info)
+        worse = _worse_than_sweep(setup, routes) if self.sweep_guard else ""
+        if worse:
+            return _sweep_result(setup, self.name, {**info, "fallback": worse})
         return fleet_result(setup, self.name, routes, info, resplit=self.resplit)
 
     def solve(self, setup: FleetSetup) -> tuple[list[list[int]], dict[str, Any]]:
