@@ -144,9 +144,11 @@ def planner_cases(
             planner = build(name, fleet)
             with contextlib.suppress(ValueError):
                 planner.plan(RING, seed=0, time_limit_s=0.5)
+            cpu0 = _cpu_s()
             wall, result, refused = _timed(
                 lambda p=planner, f=field, lim=limit: p.plan(f, seed=0, time_limit_s=lim)
             )
+            cpu = _cpu_s() - cpu0
             row: dict[str, Any] = {
                 "case": f"{name}{f' K={fleet}' if fleet else ''} {size}x{size}",
                 "limit_s": limit,
@@ -160,8 +162,8 @@ def planner_cases(
                     ok=wall <= TOLERANCE * limit,
                     valid=is_valid(field, result, fleet),
                 )
-                if fleet:
-                    row["fallback"] = str(result.info.get("fallback") or "")
+                if fleet:  # and the CPU seconds the call got (far below wall_s: it waited)
+                    row.update(fallback=str(result.info.get("fallback") or ""), cpu_s=cpu)
             yield row
 
 
@@ -463,6 +465,7 @@ def main(argv: list[str] | None = None) -> int:
             note = " refused" if row.get("refused") else ""
             note += f" KILLED: {row['killed']}" if row.get("killed") else ""
             note += " invalid tour" if row.get("valid") is False else ""
+            note += f" cpu {row['cpu_s']:.2f} s" if "cpu_s" in row and "parcel" not in row else ""
             note += f" (fallback: {row['fallback'][:60]})" if row.get("fallback") else ""
             print(
                 f"{row['case']:58s} {row['limit_s']:8.2f} {row['wall_s']:8.3f} "
