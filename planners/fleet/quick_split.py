@@ -34,6 +34,7 @@ from planners.fleet.split import FleetSplit
 __all__ = [
     "PIECES_S_PER_TARGET",
     "SPLIT_S_PER_TARGET",
+    "UNLIMITED_S_PER_TARGET",
     "load_factor",
     "pieces_estimate_s",
     "quick_mission",
@@ -46,9 +47,12 @@ __all__ = [
 #: model (CPU seconds measured on the 2-core machine: 0.75-1.1 ms under stop-and-turn at
 #: 1,364-3,471 targets).
 SPLIT_S_PER_TARGET = {"stop-and-turn": 0.9e-3, "paper": 0.3e-3}
+#: Seconds per target of one exact split without a tank or a battery (open paths: a bisection
+#: on whole-path times; 0.22 ms of CPU at 3,471 targets under either motion model).
+UNLIMITED_S_PER_TARGET = 0.3e-3
 #: Seconds per target of the pieces' sortie tables (:func:`~planners.fleet.split.piece_mission`
-#: over every piece: ~0.65 ms under stop-and-turn).
-PIECES_S_PER_TARGET = {"stop-and-turn": 0.6e-3, "paper": 0.2e-3}
+#: over every piece: ~0.65 ms of CPU under stop-and-turn, 0.04 ms under the paper model).
+PIECES_S_PER_TARGET = {"stop-and-turn": 0.6e-3, "paper": 0.05e-3}
 #: Halvings of an over-long sortie before :func:`quick_mission` gives up.
 MAX_HALVINGS = 64
 
@@ -69,7 +73,7 @@ def load_factor() -> float:
 def split_estimate_s(field: Field) -> float:
     """Expected seconds of one :func:`~planners.fleet.split.minmax_split` of ``field``."""
     if not field.drone.limited:
-        return 0.1 * SPLIT_S_PER_TARGET["paper"] * field.n_targets * load_factor()
+        return UNLIMITED_S_PER_TARGET * field.n_targets * load_factor()
     return SPLIT_S_PER_TARGET[field.drone.motion] * field.n_targets * load_factor()
 
 
