@@ -183,7 +183,11 @@ def score_fleet(
             sequence of ints, a bad start time. A bad plan is reported.
     """
     field = check_field(field)
-    if isinstance(tours, (str, bytes)) or not isinstance(tours, (Sequence, np.ndarray)):
+    if (
+        isinstance(tours, (str, bytes))
+        or not isinstance(tours, (Sequence, np.ndarray))
+        or (isinstance(tours, np.ndarray) and tours.ndim == 0)  # the deep fuzz run's finding
+    ):
         raise ValueError("tours must be a sequence of tours, one per drone")
     cells = [as_tour(t) for t in tours]
     if fleet is not None and not isinstance(fleet, FleetSpec):
@@ -192,7 +196,9 @@ def score_fleet(
     if len(cells) != fleet.n_drones:
         raise ValueError(f"{len(cells)} tours for a fleet of {fleet.n_drones} drones")
     if start_s is not None and (
-        isinstance(start_s, (str, bytes)) or not isinstance(start_s, (Sequence, np.ndarray))
+        isinstance(start_s, (str, bytes))
+        or not isinstance(start_s, (Sequence, np.ndarray))
+        or (isinstance(start_s, np.ndarray) and start_s.ndim == 0)
     ):
         raise ValueError(f"start_s must be a sequence of take-off times, got {describe(start_s)}")
     starts = [0.0] * len(cells) if start_s is None else list(start_s)
@@ -232,7 +238,10 @@ def score_fleet(
     takeoffs, landings, waits = _schedule(field, flights, starts, fleet.station_slots)
     makespan = max((max(land) for land in landings if land), default=0.0)
     conflicts: list[Conflict] = []
-    if fleet.separation_m > 0 and len(cells) > 1:
+    # positions in time need tours flown from the station (the others are reported above, and
+    # their sorties would not line up with the schedule's: the deep fuzz run's finding)
+    from_station = all(tour and tour[0] == field.start for tour in cells)
+    if fleet.separation_m > 0 and len(cells) > 1 and from_station:
         conflicts = _conflicts(field, cells, takeoffs, landings, fleet, makespan)
     for c in conflicts:
         problems.append(
@@ -276,7 +285,10 @@ def _conflicts(
     times = np.arange(0.0, makespan + step, step)
     xy = np.full((len(cells), times.size, 2), np.nan)  # NaN: on the ground
     for d, tour in enumerate(cells):
-        for k, sortie in enumerate(_sorties(field, tour)):
+        sorties = _sorties(field, tour)
+        if len(sorties) != len(takeoffs[d]):  # a malformed tour, reported by score_tour
+            continue
+        for k, sortie in enumerate(sorties):
             arr = np.asarray(sortie, dtype=np.int64)
             points, _ = tour_polyline(field, arr)
             t0, t1 = takeoffs[d][k], landings[d][k]
