@@ -143,17 +143,20 @@ def stagger_plan(
         chosen = None
         prefix = tours[: r + 1]
 
-        def affordable(trial: list[float], n: int = r + 1) -> bool:
+        def affordable(trial: list[float], n: int = r + 1, keep: int = 0) -> bool:
+            """One more scoring fits, and ``keep`` more scorings of each later drone after it."""
             span = max(s + a for s, a in zip(trial, alone[:n], strict=True))
             cost = clock.estimate_s(n, span)
-            return time.perf_counter() + cost <= deadline
+            later = keep * (k - n) * clock.estimate_s(k, span + max(alone))
+            return time.perf_counter() + cost + later <= deadline
 
         def trial_at(rung: int) -> list[float]:
             return [*starts, starts[-1] + LADDER[rung] * gap]
 
         worst = trial_at(len(LADDER) - 1)
         left = deadline - time.perf_counter()
-        if left >= len(LADDER) * clock.estimate_s(r + 1, max(worst[-1], 0) + max(alone)):
+        need = len(LADDER) + (k - 1 - r) * len(SPARSE_RUNGS)  # this drone's, the later ones'
+        if left >= need * clock.estimate_s(k, max(worst[-1], 0) + max(alone)):
             rungs = list(range(len(LADDER)))  # time for the whole ladder, in order
         else:  # short of time: every few rungs, then back down between a miss and a hit
             rungs = list(SPARSE_RUNGS)
@@ -171,7 +174,7 @@ def stagger_plan(
             while hit - missed > 1:  # bisect for an earlier conflict-free rung
                 mid = (missed + hit) // 2
                 trial = trial_at(mid)
-                if not affordable(trial):
+                if not affordable(trial, keep=len(SPARSE_RUNGS)):  # the later drones first
                     break
                 score = clock.score(field, prefix, fleet, trial)
                 if score.conflicts:
