@@ -24,7 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agri_gym.checks import cell_array
+from agri_gym.checks import cell_array, describe
 from agri_gym.costs import SortieCosts
 from agri_gym.energy_costs import (
     SortieEnergies,
@@ -52,7 +52,9 @@ def check_objective(objective: object, field: Field | None = None) -> str:
         ValueError: an unknown objective, or ``"energy"`` on a drone with no power model.
     """
     if not isinstance(objective, str) or objective not in OBJECTIVES:
-        raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+        raise ValueError(
+            f"objective must be one of {', '.join(OBJECTIVES)}, got {describe(objective)}"
+        )
     if objective == "energy" and field is not None and not field.drone.has_energy_model:
         raise ValueError(
             "objective='energy' needs a drone with a power model (DroneSpec.rotor and "
