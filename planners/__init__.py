@@ -157,6 +157,8 @@ def make(
     stagger); its result's ``tours`` holds one tour per drone and ``start_s`` their take-off
     times. ``n_drones=1`` is the planner itself.
     """
+    if fleet is not None and not isinstance(fleet, FleetSpec):
+        raise TypeError(f"fleet must be a FleetSpec or None, got {type(fleet).__name__}")
     if isinstance(name, str) and name in FLEET_PLANNERS:
         check_settings(name, FLEET_PLANNERS[name], params)
         k = n_drones if n_drones is not None else (fleet.n_drones if fleet else 1)

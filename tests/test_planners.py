@@ -16,6 +16,7 @@ the contract's judge).
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import json
 import math
@@ -471,3 +472,24 @@ def test_exact_matches_lkh_on_the_irregular_suite() -> None:
         lkh = planners.make("lkh").plan(field, seed=0)
         flights = [score_tour(field, r.tour).flight_time_s for r in (exact, lkh)]
         assert flights[1] == pytest.approx(flights[0], abs=exact.info.get("rounding_bound_s", 0))
+
+
+ODD_SETTINGS = [np.array([False, False]), {"a": 1}, [1, 2], object(), 10**5000, b"x"]
+
+
+@pytest.mark.parametrize("name", sorted({*planners.REGISTRY, *planners.FLEET_PLANNERS}))
+def test_every_setting_refuses_odd_values_by_naming_it(name: str) -> None:
+    # the deep fuzz run's findings: arrays asked for their truth value (sa's sampler, the GA's
+    # mutation and parent selection), a fleet that was no FleetSpec, a 5,000-digit objective
+    cls = {**planners.REGISTRY, **planners.FLEET_PLANNERS}[name]
+    params = [
+        p.name
+        for p in inspect.signature(cls).parameters.values()
+        if p.kind == p.KEYWORD_ONLY or p.kind == p.POSITIONAL_OR_KEYWORD
+    ]
+    for setting in [*params, "fleet", "objective"]:
+        for odd in ODD_SETTINGS:
+            try:
+                planners.make(name, **{setting: odd})
+            except (ValueError, TypeError) as exc:
+                assert setting in str(exc) or "planner" in str(exc), (setting, str(exc))

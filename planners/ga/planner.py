@@ -65,7 +65,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from agri_gym.checks import check_choice, check_int, check_seed, check_time_limit
+from agri_gym.checks import check_choice, check_int, check_seed, check_time_limit, describe
 from agri_gym.costs import tour_time_s, travel_time_matrix
 from agri_gym.field import Field
 from planners.base import (
@@ -228,6 +228,8 @@ class GAPlanner:
             raise ValueError(f"polish must be True or False, got {self.polish!r}")
         if self.polish and self.operators != "gx":
             raise ValueError("polish=True needs operators='gx'")
+        if self.mutation is not None and not isinstance(self.mutation, str):
+            raise ValueError(f"mutation must be a name or None, got {describe(self.mutation)}")
         plain = self.operators == "pygad"
         if plain and self.mutation not in (None, "random"):
             raise ValueError(
@@ -244,6 +246,10 @@ class GAPlanner:
             mutation = "kick"
         elif not plain:
             check_choice(mutation, "mutation", MUTATIONS)
+        if self.parent_selection is not None and not isinstance(self.parent_selection, str):
+            raise ValueError(
+                f"parent_selection must be a name or None, got {describe(self.parent_selection)}"
+            )
         selection = self.parent_selection or ("sss" if plain else "distinct")
         check_choice(selection, "parent_selection", PARENT_SELECTIONS)
         object.__setattr__(self, "mutation", mutation)

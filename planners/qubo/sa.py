@@ -342,8 +342,10 @@ class SAPlanner:
         decompose: dict[str, Any] | None = None,
         polish: str | None = "local-search",
     ) -> None:
-        if sampler not in SAMPLERS:
-            raise ValueError(f"unknown sampler {sampler!r}; use one of {', '.join(SAMPLERS)}")
+        if not isinstance(sampler, str) or sampler not in SAMPLERS:
+            raise ValueError(
+                f"unknown sampler {describe(sampler)}; use one of {', '.join(SAMPLERS)}"
+            )
         self.num_reads = check_positive_int(num_reads, "num_reads")
         self.num_sweeps = check_positive_int(num_sweeps, "num_sweeps")
         self.seed = check_seed(seed)
