@@ -84,6 +84,12 @@ def outcome(fn: Callable[[], Any]) -> Any:
                 tb = tb.tb_next
             where = tb.tb_frame.f_code.co_filename if tb is not None else "?"
             assert where.startswith(AGRI_GYM), f"{type(exc).__name__} from {where}: {exc}"
+            # a library's own subclass (UnicodeDecodeError, JSONDecodeError) is not a refusal
+            # that agri_gym wrote: the deep run's UnicodeDecodeError from a GeoPackage's text
+            own = type(exc) in (ValueError, TypeError) or type(exc).__module__.startswith(
+                "agri_gym"
+            )
+            assert own, f"{type(exc).__name__} passed through agri_gym: {exc}"
             assert len(str(exc)) >= 12, f"a message that names nothing: {exc!r}"
             if currently_in_test_context():
                 event(f"refused ({type(exc).__name__})")

@@ -324,6 +324,10 @@ def _read_gpkg(path: Path) -> list[Feature]:
         why = "too much work (a looping view?)" if steps[0] > GPKG_STEPS_K else str(exc)
         hint = " (not a GeoPackage?)" if "no such table" in why else ""
         raise ValueError(f"cannot read GeoPackage {path.name}: {why}{hint}") from None
+    except UnicodeDecodeError as exc:  # a text column that is not UTF-8 (the deep fuzz run's)
+        raise ValueError(
+            f"cannot read GeoPackage {path.name}: a text value is not UTF-8 ({exc})"
+        ) from None
     finally:
         con.close()
 
