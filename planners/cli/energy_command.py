@@ -25,7 +25,7 @@ from planners.bench.energy import (
     load_rows,
     run_energy,
 )
-from planners.cli.errors import EXIT_INTERRUPTED, CliError
+from planners.cli.errors import EXIT_INTERRUPTED, CliError, given_flags
 
 __all__ = ["DEFAULT_LIMIT_S", "FIGURE", "run_energy_command"]
 
@@ -37,19 +37,9 @@ FIGURE = "energy_planning.png"
 
 def run_energy_command(args: argparse.Namespace) -> int:
     """Run ``agri-spray bench --suite energy`` with parsed ``args``; the exit status."""
-    refused = [
-        flag
-        for flag, given in (
-            ("--motion", args.motion),
-            ("--update-readme", args.update_readme),
-            ("--executor ray", args.executor == "ray"),
-            ("--workers", args.workers > 1),
-            ("--seeds", args.seeds),
-            ("--set", args.set),
-            ("--quick", args.quick),
-        )
-        if given
-    ]
+    refused = given_flags(
+        args, (("--seeds", args.seeds), ("--set", args.set), ("--quick", args.quick))
+    )
     if refused:
         raise CliError(
             f"--suite energy plans one planner at a time at seed 0 with its registry settings: "

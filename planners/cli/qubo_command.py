@@ -26,7 +26,7 @@ from planners.bench.qubo_suite import (
     rewrite_outputs,
     run_qubo_suite,
 )
-from planners.cli.errors import EXIT_INTERRUPTED, CliError
+from planners.cli.errors import EXIT_INTERRUPTED, CliError, given_flags
 
 __all__ = ["QUICK_INSTANCES", "run_qubo_command"]
 
@@ -60,16 +60,7 @@ def _check_extras(qaplib: bool, solvers: list[str]) -> None:
 
 def run_qubo_command(args: argparse.Namespace) -> int:
     """Run ``agri-spray bench --suite qubo`` with parsed ``args``; the exit status."""
-    refused = [
-        flag
-        for flag, given in (
-            ("--motion", args.motion),
-            ("--update-readme", args.update_readme),
-            ("--executor ray", args.executor == "ray"),
-            ("--workers", args.workers > 1),
-        )
-        if given
-    ]
+    refused = given_flags(args)
     if refused:
         raise CliError(f"--suite qubo runs one solver at a time in this process: drop {refused}")
     quick = bool(args.quick)
