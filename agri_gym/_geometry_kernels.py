@@ -134,6 +134,77 @@ def visible(
         t_prev = t_next
 
 
+@njit(cache=True)
+def visible_clear(
+    px: float,
+    py: float,
+    qx: float,
+    qy: float,
+    blocked: np.ndarray,
+    real: np.ndarray,
+    clear: np.ndarray,
+) -> bool:
+    """:func:`visible`, the same answer, leaping across open ground.
+
+    ``clear[r, c]`` is the Chebyshev distance of padded cell ``(r, c)`` to the nearest blocked
+    one (0 on a blocked cell). Where the walk stands in a cell of clearance ``k >= 4``, every
+    cell within ``k - 1`` of it is open, so is every vertex of the cells within ``k - 2``: the
+    segment's next ``k - 3`` cells (in either axis) hold nothing to hit, and the walk jumps
+    them, then recounts the grid lines it passed. Near obstacles it walks cell by cell, as
+    :func:`visible` does.
+    """
+    dx = qx - px
+    dy = qy - py
+    if dx == 0.0 or dy == 0.0:
+        return visible(px, py, qx, qy, blocked, real)
+    x_first, nx, x_step = _grid_lines(px, qx)
+    y_first, ny, y_step = _grid_lines(py, qy)
+    span = max(abs(dx), abs(dy))
+    ix = 0
+    iy = 0
+    t_prev = 0.0
+    while True:
+        tx = (x_first + ix * x_step - px) / dx if ix < nx else 2.0
+        ty = (y_first + iy * y_step - py) / dy if iy < ny else 2.0
+        last = tx >= 2.0 and ty >= 2.0
+        t_next = 1.0 if last else min(tx, ty)
+        tm = 0.5 * (t_prev + t_next)
+        cx = math.floor(px + tm * dx) + 1
+        cy = math.floor(py + tm * dy) + 1
+        if blocked[cy, cx]:
+            return False
+        if last:
+            return True
+        k = clear[cy, cx]
+        if k >= 4:
+            t_new = t_prev + (k - 3) / span
+            if t_new >= 1.0:
+                return True
+            xn = px + t_new * dx
+            yn = py + t_new * dy
+            if x_step > 0:
+                ix = min(max(math.floor(xn) - x_first + 1, 0), nx)
+            else:
+                ix = min(max(x_first - math.ceil(xn) + 1, 0), nx)
+            if y_step > 0:
+                iy = min(max(math.floor(yn) - y_first + 1, 0), ny)
+            else:
+                iy = min(max(y_first - math.ceil(yn) + 1, 0), ny)
+            t_prev = t_new
+            continue
+        if abs(tx - ty) < _TIE:
+            if _pinch(blocked, x_first + ix * x_step, y_first + iy * y_step):
+                return False
+            ix += 1
+            iy += 1
+            t_next = max(tx, ty)
+        elif tx < ty:
+            ix += 1
+        else:
+            iy += 1
+        t_prev = t_next
+
+
 @njit(cache=True, inline="always")
 def _tangent(dx: float, dy: float, sx: int, sy: int) -> bool:
     return (dx * sx) * (dy * sy) <= 0.0
@@ -177,6 +248,7 @@ def _view_matrix(
     quadrant: np.ndarray,
     blocked: np.ndarray,
     real: np.ndarray,
+    clear: np.ndarray,
 ) -> np.ndarray:
     n = len(centres)
     m = len(points)
@@ -186,7 +258,9 @@ def _view_matrix(
         py = centres[t, 1]
         for c in range(m):
             if _tangent(px - points[c, 0], py - points[c, 1], quadrant[c, 0], quadrant[c, 1]):
-                out[t, c] = visible(px, py, points[c, 0], points[c, 1], blocked, real)
+                cx = points[c, 0]
+                cy = points[c, 1]
+                out[t, c] = visible_clear(px, py, cx, cy, blocked, real, clear)
     return out
 
 
@@ -196,12 +270,17 @@ def target_views(
     quadrant: np.ndarray,
     blocked: np.ndarray,
     real: np.ndarray,
+    clear: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """CSR ``(indptr, corner, length)`` of the tangent corners each target sees."""
+    """CSR ``(indptr, corner, length)`` of the tangent corners each target sees.
+
+    ``clear``: each padded cell's Chebyshev distance to the nearest blocked one
+    (:func:`visible_clear`).
+    """
     n = len(centres)
     if len(points) == 0:
         return np.zeros(n + 1, dtype=np.int64), np.zeros(0, np.int64), np.zeros(0)
-    vis = _view_matrix(centres, points, quadrant, blocked, real)
+    vis = _view_matrix(centres, points, quadrant, blocked, real, clear)
     rows, cols = np.nonzero(vis)
     del vis
     indptr = np.zeros(n + 1, dtype=np.int64)

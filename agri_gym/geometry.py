@@ -124,7 +124,16 @@ class Geometry:
         """For every target, the tangent corners it sees: CSR ``(indptr, corner, length)``."""
         cg = self.corners
         return _kernels().target_views(  # type: ignore[no-any-return]
-            self.centres, cg.points, cg.quadrant, self.blocked, self.real
+            self.centres, cg.points, cg.quadrant, self.blocked, self.real, self.clearance
+        )
+
+    @cached_property
+    def clearance(self) -> np.ndarray:
+        """Each padded cell's Chebyshev distance to the nearest blocked cell (0 if blocked)."""
+        from scipy.ndimage import distance_transform_cdt
+
+        return np.asarray(
+            distance_transform_cdt(~self.blocked, metric="chessboard"), dtype=np.int64
         )
 
     # ------------------------------------------------------------------------- queries

@@ -175,3 +175,42 @@ def test_sparse_greedy_equals_dense_greedy(field: Field) -> None:
     start = int(field.target_position[field.start])
     fresh = Field(field.rows, field.cols, field.kinds, field.start)
     assert greedy_order_sparse(fresh, start, k=3) == greedy_order(travel_time_matrix(field), start)
+
+
+@given(obstacle_fields(), st.integers(0, 2**31 - 1))
+def test_the_leaping_visibility_walk_answers_as_the_cell_walk(field: Field, seed: int) -> None:
+    # visible_clear jumps open ground by the clearance (the corner view build's walk)
+    grid = field._geometry
+    rng = np.random.default_rng(seed)
+    half = (
+        np.stack(
+            [rng.integers(0, 2 * field.cols + 1, 400), rng.integers(0, 2 * field.rows + 1, 400)], 1
+        )
+        / 2
+    )
+    ends = np.concatenate([half, rng.uniform(0, [field.cols, field.rows], (400, 2))])
+    starts = np.roll(ends, 7, axis=0)
+    for (px, py), (qx, qy) in zip(starts.tolist(), ends.tolist(), strict=True):
+        want = kernels.visible(px, py, qx, qy, grid.blocked, grid.real)
+        assert (
+            kernels.visible_clear(px, py, qx, qy, grid.blocked, grid.real, grid.clearance) == want
+        )
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_leap_is_taken_and_changes_no_answer_on_open_fields(seed: int) -> None:
+    from agri_gym.generators import realistic_field
+
+    field = realistic_field(np.random.default_rng(seed), 48, 48)
+    grid = field._geometry
+    assert grid.clearance.max() >= 8  # open ground the walk leaps
+    rng = np.random.default_rng(seed)
+    points = grid.corners.points
+    starts = grid.centres[rng.integers(0, grid.n, 3000)]
+    ends = np.concatenate([points[rng.integers(0, len(points), 1500)],
+                           rng.integers(0, 97, (1500, 2)) / 2])  # fmt: skip
+    for (px, py), (qx, qy) in zip(starts.tolist(), ends.tolist(), strict=True):
+        want = kernels.visible(px, py, qx, qy, grid.blocked, grid.real)
+        assert (
+            kernels.visible_clear(px, py, qx, qy, grid.blocked, grid.real, grid.clearance) == want
+        )
