@@ -90,6 +90,29 @@ def _grid_lines(u0: float, u1: float) -> tuple[int, int, int]:
     return first, first - math.floor(u1), -1
 
 
+@njit(cache=True, inline="always")
+def _cross(
+    tx: float,
+    ty: float,
+    ix: int,
+    iy: int,
+    x_first: int,
+    x_step: int,
+    y_first: int,
+    y_step: int,
+    blocked: np.ndarray,
+) -> tuple[bool, int, int, float]:
+    """The walk over the next grid line (or vertex): ``(open, ix, iy, t)`` after it."""
+    if abs(tx - ty) < _TIE:
+        # through a grid vertex: squeezing between two diagonal no-fly cells is not allowed
+        if _pinch(blocked, x_first + ix * x_step, y_first + iy * y_step):
+            return False, ix, iy, 0.0
+        return True, ix + 1, iy + 1, max(tx, ty)
+    if tx < ty:
+        return True, ix + 1, iy, tx
+    return True, ix, iy + 1, ty
+
+
 @njit(cache=True)
 def visible(
     px: float, py: float, qx: float, qy: float, blocked: np.ndarray, real: np.ndarray
@@ -120,18 +143,9 @@ def visible(
             return False
         if last:
             return True
-        if abs(tx - ty) < _TIE:
-            # through a grid vertex: squeezing between two diagonal no-fly cells is not allowed
-            if _pinch(blocked, x_first + ix * x_step, y_first + iy * y_step):
-                return False
-            ix += 1
-            iy += 1
-            t_next = max(tx, ty)
-        elif tx < ty:
-            ix += 1
-        else:
-            iy += 1
-        t_prev = t_next
+        ok, ix, iy, t_prev = _cross(tx, ty, ix, iy, x_first, x_step, y_first, y_step, blocked)
+        if not ok:
+            return False
 
 
 @njit(cache=True)
@@ -192,17 +206,9 @@ def visible_clear(
                 iy = min(max(y_first - math.ceil(yn) + 1, 0), ny)
             t_prev = t_new
             continue
-        if abs(tx - ty) < _TIE:
-            if _pinch(blocked, x_first + ix * x_step, y_first + iy * y_step):
-                return False
-            ix += 1
-            iy += 1
-            t_next = max(tx, ty)
-        elif tx < ty:
-            ix += 1
-        else:
-            iy += 1
-        t_prev = t_next
+        ok, ix, iy, t_prev = _cross(tx, ty, ix, iy, x_first, x_step, y_first, y_step, blocked)
+        if not ok:
+            return False
 
 
 @njit(cache=True, inline="always")
