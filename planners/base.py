@@ -22,9 +22,11 @@ __all__ = [
     "DENSE_S_PER_PAIR",
     "MAX_SETTING_INT",
     "POLISHES",
+    "OutOfTime",
     "PlanResult",
     "Planner",
     "Stopwatch",
+    "check_polish",
     "check_settings",
     "default_budget_s",
     "dense_estimate_s",
@@ -33,6 +35,20 @@ __all__ = [
 #: The accepted ``polish`` values: none, or a labelled classical variant (the local
 #: search after the QUBOs; off by default so that the QUBO's own result stays visible).
 POLISHES = (None, "2opt", "local-search")
+
+
+def check_polish(polish: object) -> str | None:
+    """``polish`` if it is one of :data:`POLISHES`, else a ``ValueError`` naming it."""
+    if polish is not None and (not isinstance(polish, str) or polish not in POLISHES):
+        raise ValueError(f"polish must be one of {POLISHES}, got {describe(polish)}")
+    return polish
+
+
+class OutOfTime(BaseException):
+    """A planner's deadline passed inside a loop that cannot return early (caught by it).
+
+    A ``BaseException``, so that a library's ``except Exception`` (pygad's) lets it through.
+    """
 
 
 #: The largest integer a planner setting may hold (anywhere inside it): planners hand their

@@ -25,6 +25,7 @@ from planners.bench.energy import (
     bench_field,
     energy_cases,
     energy_table,
+    progress_line,
     run_energy,
 )
 
@@ -32,12 +33,7 @@ __all__ = ["FIELDS", "bench_field", "main"]
 
 
 def _progress(count: int, total: int, row: dict[str, Any]) -> None:
-    print(
-        f"[{count}/{total}] {row['field']} {row['planner']:8s} {row['objective']:6s} "
-        f"valid={row['valid']} Wh={row['energy_wh']} sorties={row['sorties']} "
-        f"wall={row['wall_s']}s",
-        flush=True,
-    )
+    print(progress_line(count, total, row), flush=True)
 
 
 def main() -> None:

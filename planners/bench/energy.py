@@ -47,6 +47,7 @@ __all__ = [
     "energy_table",
     "load_rows",
     "make_planner",
+    "progress_line",
     "run_energy",
 ]
 
@@ -220,6 +221,15 @@ def load_rows(out: Path) -> list[dict[str, Any]]:
 def _key(row: dict[str, Any]) -> tuple[str, str, str, float | None]:
     limit = row.get("limit_s")
     return row["field"], row["planner"], row["objective"], None if limit is None else float(limit)
+
+
+def progress_line(count: int, total: int, row: dict[str, Any]) -> str:
+    """One finished row as the progress line of the CLI and the script."""
+    return (
+        f"[{count}/{total}] {row['field']} {row['planner']:8s} {row['objective']:6s} "
+        f"valid={row['valid']} Wh={row['energy_wh']} sorties={row['sorties']} "
+        f"wall={row['wall_s']}s"
+    )
 
 
 def energy_table(rows: list[dict[str, Any]]) -> str:

@@ -23,6 +23,7 @@ from planners.bench.energy import (
     energy_figure,
     energy_table,
     load_rows,
+    progress_line,
     run_energy,
 )
 from planners.cli.errors import EXIT_INTERRUPTED, CliError, given_flags
@@ -82,13 +83,7 @@ def run_energy_command(args: argparse.Namespace) -> int:
         return 0
 
     def progress(count: int, total: int, row: dict[str, Any]) -> None:
-        print(
-            f"[{count}/{total}] {row['field']} {row['planner']} {row['objective']} "
-            f"valid={row['valid']} Wh={row['energy_wh']} sorties={row['sorties']} "
-            f"wall={row['wall_s']}s",
-            file=out,
-            flush=True,
-        )
+        print(progress_line(count, total, row), file=out, flush=True)
 
     result = run_energy(
         run_dir,

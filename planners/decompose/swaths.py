@@ -57,12 +57,12 @@ from numpy.typing import NDArray
 
 from agri_gym.costs import leg_times_s, run_times_s, tour_time_s
 from agri_gym.field import CellKind, Field
+from planners.base import OutOfTime
 from planners.decompose.run import RoundStats
 from planners.decompose.solvers import SolveCall, SubSolver, order_costs
 from planners.decompose.subqubo import BlockCosts, SubPath
 
 __all__ = [
-    "OutOfTime",
     "SwathGraph",
     "SwathSettings",
     "iter_mixed_graphs",
@@ -91,10 +91,6 @@ MIXED_STEP_S = 1.2e-4
 
 #: Legs computed between two looks at a deadline in :meth:`SwathGraph.join_s`.
 JOIN_CHUNK = 128
-
-
-class OutOfTime(Exception):
-    """A deadline passed inside :meth:`SwathGraph.join_s` (caught by the window search)."""
 
 
 @dataclass(frozen=True)
@@ -179,8 +175,8 @@ class SwathGraph:
     def join_s(self, a: IntArray, b: IntArray, until: float = math.inf) -> FloatArray:
         """Leg time from end ``a`` to end ``b`` flown rest to rest (vectorised, cached).
 
-        Raises :class:`OutOfTime` once ``until`` (a ``time.perf_counter()`` instant) has
-        passed with legs still to compute; those computed stay cached.
+        Raises :class:`planners.base.OutOfTime` once ``until`` (a ``time.perf_counter()``
+        instant) has passed with legs still to compute; those computed stay cached.
         """
         a = np.asarray(a, dtype=np.int64).ravel()
         b = np.asarray(b, dtype=np.int64).ravel()

@@ -7,7 +7,7 @@ generation of 512 at 183 targets). The pygad subclass made by :func:`deadline_ga
 clock each time pygad repairs a child or builds a gene's candidates, and the planner's
 fitness checks it between tours, so a ``time_limit_s`` holds inside a generation too.
 
-Running out of time raises :class:`OutOfTime`, a ``BaseException`` so that pygad's
+Running out of time raises :class:`planners.base.OutOfTime`, a ``BaseException`` so that pygad's
 ``except Exception`` blocks (which log a traceback and re-raise) let it through untouched;
 the planner catches it around ``pygad.GA(...)`` and ``run()`` and keeps the best tour that its
 fitness has seen.
@@ -18,11 +18,9 @@ from __future__ import annotations
 import time
 from typing import Any
 
-__all__ = ["Deadline", "OutOfTime", "deadline_ga"]
+from planners.base import OutOfTime
 
-
-class OutOfTime(BaseException):
-    """The GA's deadline passed inside a pygad loop (caught by the planner)."""
+__all__ = ["Deadline", "deadline_ga"]
 
 
 class Deadline:

@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 
 from agri_gym.field import Field
-from planners.base import DENSE_BUDGET_SHARE, dense_estimate_s
+from planners.base import DENSE_BUDGET_SHARE, OutOfTime, dense_estimate_s
 from planners.ga import crossover_kernels as _crossover_kernels
-from planners.ga.deadline import Deadline, OutOfTime
+from planners.ga.deadline import Deadline
 from planners.ga.operators import distinct_parents
 from planners.search import moves_kernels as _moves_kernels
 from planners.search.legs import leg_costs

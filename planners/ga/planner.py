@@ -70,13 +70,14 @@ from agri_gym.costs import tour_time_s, travel_time_matrix
 from agri_gym.field import Field
 from planners.base import (
     DENSE_BUDGET_SHARE,
+    OutOfTime,
     PlanResult,
     Stopwatch,
     default_budget_s,
     dense_estimate_s,
 )
 from planners.ga import crossover_kernels as _crossover_kernels
-from planners.ga.deadline import Deadline, OutOfTime, deadline_ga
+from planners.ga.deadline import Deadline, deadline_ga
 from planners.ga.long_tour import GALoops, run_long
 from planners.ga.operators import (
     MUTATION_OPS,

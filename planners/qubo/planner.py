@@ -31,7 +31,7 @@ from agri_gym.checks import (
     describe,
 )
 from agri_gym.field import Field
-from planners.base import POLISHES, PlanResult, Stopwatch, default_budget_s
+from planners.base import PlanResult, Stopwatch, check_polish, default_budget_s
 from planners.decompose.loops import DecompositionLoops
 from planners.decompose.plans import plan_decomposed, plan_swath_tour
 from planners.decompose.settings import DecomposeSettings, make_settings
@@ -143,8 +143,7 @@ class QuboPlanner:
             raise ValueError(
                 f"unknown backend {describe(backend)}; use one of {', '.join(BACKENDS)}"
             )
-        if polish is not None and (not isinstance(polish, str) or polish not in POLISHES):
-            raise ValueError(f"polish must be one of {POLISHES}, got {describe(polish)}")
+        check_polish(polish)
         if token is not None and (not isinstance(token, str) or not token.strip()):
             raise ValueError("token must be a non-empty string (or None to read AMPLIFY_TOKEN)")
         if not isinstance(device, str):

@@ -59,7 +59,7 @@ from agri_gym.checks import (
 )
 from agri_gym.costs import tour_time_s
 from agri_gym.field import Field
-from planners.base import POLISHES, PlanResult, Stopwatch, default_budget_s
+from planners.base import PlanResult, Stopwatch, check_polish, default_budget_s
 from planners.decompose.loops import DecompositionLoops
 from planners.decompose.plans import plan_decomposed, plan_swath_tour
 from planners.decompose.settings import make_settings
@@ -367,9 +367,7 @@ class SAPlanner:
         self.max_targets = check_positive_int(max_targets, "max_targets")
         self.direct_max_targets = check_positive_int(direct_max_targets, "direct_max_targets")
         self.decompose = check_mapping(decompose, "decompose")
-        if polish is not None and (not isinstance(polish, str) or polish not in POLISHES):
-            raise ValueError(f"polish must be one of {POLISHES}, got {describe(polish)}")
-        self.polish = polish
+        self.polish = check_polish(polish)
         make_settings(self.decompose)  # fail at construction on a bad setting
 
     def _sub_solver(self) -> Any:
