@@ -238,10 +238,7 @@ def score_fleet(
     takeoffs, landings, waits = _schedule(field, flights, starts, fleet.station_slots)
     makespan = max((max(land) for land in landings if land), default=0.0)
     conflicts: list[Conflict] = []
-    # positions in time need tours flown from the station (the others are reported above, and
-    # their sorties would not line up with the schedule's: the deep fuzz run's finding)
-    from_station = all(tour and tour[0] == field.start for tour in cells)
-    if fleet.separation_m > 0 and len(cells) > 1 and from_station:
+    if fleet.separation_m > 0 and len(cells) > 1:
         conflicts = _conflicts(field, cells, takeoffs, landings, fleet, makespan)
     for c in conflicts:
         problems.append(
@@ -286,7 +283,9 @@ def _conflicts(
     xy = np.full((len(cells), times.size, 2), np.nan)  # NaN: on the ground
     for d, tour in enumerate(cells):
         sorties = _sorties(field, tour)
-        if len(sorties) != len(takeoffs[d]):  # a malformed tour, reported by score_tour
+        if len(sorties) != len(takeoffs[d]):
+            # a malformed tour (one not from the station: the deep fuzz run's finding) whose
+            # cuts do not line up with the schedule's sorties; score_tour reports it above
             continue
         for k, sortie in enumerate(sorties):
             arr = np.asarray(sortie, dtype=np.int64)

@@ -609,8 +609,8 @@ def plan_swaths(
             if time.process_time() > cpu_until:
                 break
             allowed -= MIXED_STEP_S * g.n_swaths
-            if allowed < 0:
-                continue
+            if allowed < 0:  # it only shrinks: no later graph fits either, none is built
+                break
             ends = _nearest_first(g, cpu_until)
             if ends is not None:
                 graphs.append(g)
