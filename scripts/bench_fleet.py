@@ -21,6 +21,7 @@ import argparse
 import csv
 import io
 import json
+import os
 import resource
 import sys
 import time
@@ -46,10 +47,10 @@ FIELDS = {
 }
 #: The drone of every field: stop-and-turn, 20 L, 15 min, 90 s on the ground to refill.
 DRONE = DroneSpec(motion="stop-and-turn", tank_l=20.0, battery_s=900.0, turnaround_s=90.0)
-PLANNERS = ("serpentine", "lkh", "fleet-mtsp", "fleet-ortools", "fleet-pyvrp")
+PLANNERS = ("qubo", "serpentine", "lkh", "fleet-mtsp", "fleet-ortools", "fleet-pyvrp")
 REFERENCES = ("fleet-ortools", "fleet-pyvrp")
 COLUMNS = ("field", "ha", "targets", "planner", "k", "makespan_s", "valid", "conflicts",
-           "wait_s", "wall_s", "cpu_s", "budget_s", "start_s", "fallback")  # fmt: skip
+           "wait_s", "wall_s", "cpu_s", "budget_s", "start_s", "fallback", "load1")  # fmt: skip
 
 
 def make_field(name: str) -> Field:
@@ -81,6 +82,8 @@ def run_one(fld: Field, planner: str, k: int, budget: float) -> dict[str, Any]:
         "budget_s": budget,
         "start_s": " ".join(f"{s:.1f}" for s in result.start_s),
         "fallback": str(result.info.get("fallback") or ""),
+        # the machine's load when the plan ended: a wall-clock budget buys less on a busy one
+        "load1": round(os.getloadavg()[0], 2),
     }
 
 
@@ -196,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     done = {(r["field"], r["planner"], r["k"]) for r in rows}
     if "fleet-mtsp" in names:
         planners.mtsp.warm_kernels()  # no plan's budget pays for the first compile
+    warm = Field.rectangle(6, 6).with_drone(DRONE)
+    for p in names:  # first-call compiles and imports stay out of the rows
+        planners.plan_fleet(warm, p, 2, seed=0, time_limit_s=1.0)
     todo = [(f, p, k) for f in args.fields.split(",") for k in ks for p in names]
     try:
         for i, (f, p, k) in enumerate(todo, 1):
