@@ -118,6 +118,8 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "ga-paper": ("ga", GA_PAPER_PARAMS),
     "sa-paper": ("sa", SA_PAPER_PARAMS),
     "qubo-paper": ("qubo", QUBO_PAPER_PARAMS),
+    # the learned policy alone: its tour as rolled out, without the default's polish
+    "rl-policy": ("rl", {"polish": None}),
 }
 
 

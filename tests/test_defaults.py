@@ -43,14 +43,9 @@ NOT_APPLICABLE = {
     "serpentine": "a construction baseline (the boustrophedon): no search that a budget or a "
     "setting could improve",
 }
-#: Defaults short of the 5% goal (issue 20, still open): the bound that holds instead, and why.
-#: Measured with scripts/bench_defaults.py on irregular-20x20 in 10 s, seeds 0-2 (docs/ga.md).
-SHORT_OF_GOAL = {
-    "rl": (
-        0.10,
-        "the learned policy's crop rollouts, no search: +3.3% to +6.7% at 20x20, +7.4% at 12x12",
-    ),
-}
+#: Defaults short of the 5% goal: the bound that holds instead, and why (none since rl's default
+#: polishes its policy's path: scripts/bench_defaults.py, docs/ga.md and docs/rl.md).
+SHORT_OF_GOAL: dict[str, tuple[float, str]] = {}
 #: Registered planners left out of the quick (12x12, 3 s) run, and why.
 NOT_QUICK = {
     "sa": "the paper's single QUBO up to 100 targets (10,000 variables): 42 s for a 3 s budget "

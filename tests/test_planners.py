@@ -260,7 +260,7 @@ def test_registry_covers_eleven_planners() -> None:
         *("qubo", "sa", "ga", "rl", "serpentine", "greedy"),
         *("exact", "lkh", "fast-tsp", "ortools", "pyvrp"),
     }
-    assert set(planners.available()) == {*ALL, "ga-paper", "sa-paper", "qubo-paper"}
+    assert set(planners.available()) == {*ALL, "ga-paper", "sa-paper", "qubo-paper", "rl-policy"}
 
 
 # --------------------------------------------------------------------------------- references

@@ -66,15 +66,34 @@ def test_valid_tour_and_result_contract(rl, field):
 def test_deterministic_across_calls_seeds_and_instances(rl):
     field = _suite("orchard-5x5")
     first = rl.plan(field, seed=0).tour
-    assert rl.plan(field, seed=123).tour == first
-    assert planners.make("rl", device="cpu").plan(field).tour == first
+    assert rl.plan(field, seed=0).tour == first
+    assert planners.make("rl", device="cpu").plan(field, seed=0).tour == first
+    # the policy alone is an arg-max rollout: no seed changes it
+    policy = planners.make("rl-policy")
+    alone = policy.plan(field, seed=0).tour
+    assert policy.plan(field, seed=123).tour == alone
 
 
-def test_shipped_metrics_reproduce(rl):
+def test_the_default_polishes_the_policys_path_never_slower(rl):
+    policy = planners.make("rl-policy")
+    for field in [_suite("orchard-5x5"), *paper_instances()]:
+        alone, polished = policy.plan(field, seed=0), rl.plan(field, seed=0)
+        info = polished.info["polish"]
+        assert alone.info.get("polish") is None
+        assert polished.info["params"]["polish"] == info["polish"] == "local-search"
+        a, b = score_tour(field, alone.tour), score_tour(field, polished.tour)
+        assert b.valid and b.flight_time_s <= a.flight_time_s + 1e-9
+        assert info["before_s"] == pytest.approx(a.flight_time_s, abs=1e-9)
+        assert info["after_s"] == pytest.approx(b.flight_time_s, abs=1e-9)
+        assert info["kept"] == (polished.tour != alone.tour)
+
+
+def test_shipped_metrics_reproduce():
     # the metadata's per-rectangle flight times came from the same deterministic rollout
     recorded = json.loads(META.read_text())["final_metrics"]["paper_rectangles"]["per_field"]
+    policy = planners.make("rl-policy")
     for field in paper_instances():
-        flight = score_tour(field, rl.plan(field).tour).flight_time_s
+        flight = score_tour(field, policy.plan(field).tour).flight_time_s
         assert flight == pytest.approx(recorded[field.name]["rl_s"], abs=1e-9)
         assert flight >= field.rows * field.cols - 1 - 1e-9  # never below the optimum
 
@@ -152,6 +171,8 @@ def test_fields_larger_than_the_canvas_are_rolled_out_on_a_crop(rl):
         ({"weights": 42}, "weights must be"),
         ({"threads": 0}, "threads must be"),
         ({"threads": True}, "threads must be"),
+        ({"polish": "2opt"}, "polish must be None or 'local-search'"),
+        ({"polish": "lin-kernighan"}, "polish must be one of"),
     ],
 )
 def test_bad_parameters(kwargs, match):

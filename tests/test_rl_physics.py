@@ -56,7 +56,7 @@ def _mission_field(n: int = 8, seed: int = 0) -> Field:
 
 def test_warm_start_is_the_canvas_policy_under_the_paper_model(physics_weights: Path) -> None:
     field = realistic_field(np.random.default_rng(4), 8, 8)
-    old = planners.make("rl").plan(field).tour
+    old = planners.make("rl-policy").plan(field).tour
     new = planners.make("rl", weights=physics_weights).plan(field).tour
     assert new == old
 

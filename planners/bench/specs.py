@@ -145,7 +145,12 @@ def default_specs(*, quick: bool = False, amplify_token: bool | None = None) -> 
             ),
         ]
     specs += [
-        PlannerSpec.of("rl", "rl", setting="project", note="MaskablePPO policy (not in the paper)"),
+        PlannerSpec.of(
+            "rl", "rl", setting="project", note="MaskablePPO policy, then 2-opt / or-opt"
+        ),
+        PlannerSpec.of(
+            "rl-policy", "rl-policy", setting="project", note="the MaskablePPO policy alone"
+        ),
         PlannerSpec.of("serpentine", "serpentine", setting="reference", note="boustrophedon"),
         PlannerSpec.of("greedy", "greedy", setting="reference", note="nearest neighbour"),
         PlannerSpec.of("exact", "exact", setting="reference", note="proven optimum"),

@@ -49,6 +49,7 @@ _ORDER = (
     "ga-quick",
     "ga-pygad",
     "rl",
+    "rl-policy",
     "serpentine",
     "greedy",
     "exact",

@@ -20,7 +20,7 @@ from agri_gym.checks import check_seed, check_time_limit
 from agri_gym.costs import tour_time_s
 from agri_gym.field import Field
 from agri_gym.tour import score_tour
-from planners.base import PlanResult, Stopwatch
+from planners.base import PlanResult, Stopwatch, check_polish
 from planners.missions.route_first import route_first_split_second
 from planners.rl.policy import (
     PHYSICS_WEIGHTS,
@@ -32,6 +32,7 @@ from planners.rl.policy import (
     weights_label,
     weights_path,
 )
+from planners.rl.polish import polish_path, polish_reserve_s, warm_polish
 from planners.rl.rollout import (
     BIG_CROPS,
     CROP,
@@ -66,6 +67,11 @@ class RLPlanner:
         strict_physics: raise a ``ValueError`` instead of warning when a field's physics (motion
             model, tank or battery) is not what the policy was trained under (its metadata's
             ``"physics"``).
+        polish: ``"local-search"`` (the default): the canvas policy's best open
+            path ends with the shared 2-opt / or-opt descent (:mod:`planners.rl.polish`, kept only
+            where the field's own flight time says it is faster; ``info["polish"]``); ``None``:
+            the policy's tour as rolled out (the labelled variant ``rl-policy``). The physics
+            policy's tours (sorties inside) are not polished.
 
     A physics policy (trained on ``observation="physics"``, :func:`physics_rollout`) flies the
     field's motion model and sorties itself (``handles_limits``): its action set holds the
@@ -91,6 +97,7 @@ class RLPlanner:
         threads: int | None = 1,
         crop: int = CROP,
         strict_physics: bool = False,
+        polish: str | None = "local-search",
     ) -> None:
         self.weights = weights_path(weights)
         self.device = check_device(device)
@@ -103,6 +110,14 @@ class RLPlanner:
         if not isinstance(strict_physics, bool):
             raise ValueError(f"strict_physics must be a bool, got {strict_physics!r}")
         self.strict_physics = strict_physics
+        self.polish = check_polish(polish)
+        if self.polish == "2opt":
+            raise ValueError(
+                "polish must be None or 'local-search' for rl (2-opt and or-opt together), "
+                "got '2opt'"
+            )
+        if self.polish is not None:
+            warm_polish()  # its kernels load here, not inside a plan()'s budget
         meta_path = self.weights.with_suffix(".json")
         raw = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         self.metadata: dict[str, Any] = check_metadata(raw, meta_path)
@@ -236,6 +251,28 @@ class RLPlanner:
                 label = f"{kind}, crop {crop}"
         return best, {**extra, "rollouts": rollouts, "best": label}
 
+    def _reserve(self, field: Field, limit: float | None) -> float:
+        """Seconds of ``limit`` kept from the rollouts for the polish (0 without one)."""
+        if self.polish is None or limit is None:
+            return 0.0
+        return polish_reserve_s(field, limit)
+
+    def _polished(
+        self,
+        field: Field,
+        tour: tuple[int, ...],
+        extra: dict[str, Any],
+        seed: int | None,
+        watch: Stopwatch,
+        limit: float | None,
+    ) -> tuple[tuple[int, ...], dict[str, Any]]:
+        """The policy's open path after :func:`planners.rl.polish.polish_path` (with a polish)."""
+        if self.polish is None:
+            return tour, extra
+        deadline = None if limit is None else watch.started + 0.95 * limit
+        better, info = polish_path(field, tour, deadline, 0 if seed is None else seed)
+        return better, {**extra, "polish": info}
+
     def _plan_split(
         self, field: Field, seed: int | None, limit: float | None, watch: Stopwatch
     ) -> tuple[tuple[int, ...], dict[str, Any]]:
@@ -246,12 +283,16 @@ class RLPlanner:
             fld: Field, *, seed: int | None = None, time_limit_s: float | None = None
         ) -> PlanResult:
             clock = Stopwatch()
+            reserve = self._reserve(fld, time_limit_s)
+            rollout_s = None if time_limit_s is None else time_limit_s - reserve
             if fits:
                 tour, complete, steps = rollout(self.model, fld, threads=self.threads)
                 more: dict[str, Any] = {"steps": steps}
             else:
-                tour, more = self._plan_big(fld, seed, time_limit_s, clock)
+                tour, more = self._plan_big(fld, seed, rollout_s, clock)
                 complete = len(tour) == fld.n_targets
+            if complete:
+                tour, more = self._polished(fld, tour, more, seed, clock, time_limit_s)
             return PlanResult(tour if complete else (), clock.wall_s, clock.wall_s, self.name,
                               {**more, "feasible": complete})  # fmt: skip
 
@@ -294,10 +335,15 @@ class RLPlanner:
                 complete, steps = bool(tour), int(extra.get("steps", 0))
             elif fits:
                 tour, complete, steps = rollout(self.model, field, threads=self.threads)
+                if complete:
+                    tour, extra = self._polished(field, tour, extra, seed, watch, limit)
             else:
-                tour, more = self._plan_big(field, seed, limit, watch)
+                rollout_s = None if limit is None else limit - self._reserve(field, limit)
+                tour, more = self._plan_big(field, seed, rollout_s, watch)
                 extra.update(more)
                 complete, steps = len(tour) == field.n_targets, int(extra["steps"])
+                if complete:
+                    tour, extra = self._polished(field, tour, extra, seed, watch, limit)
         info = {
             "feasible": complete,
             "steps": steps,
@@ -320,6 +366,7 @@ class RLPlanner:
                 "threads": self.threads,
                 "canvas": list(self.canvas),
                 "crop": self.crop,
+                "polish": self.polish,
                 "deterministic": True,
                 "trained_timesteps": self.metadata.get("timesteps"),
             },
