@@ -83,9 +83,20 @@ def test_the_default_polishes_the_policys_path_never_slower(rl):
         assert polished.info["params"]["polish"] == info["polish"] == "local-search"
         a, b = score_tour(field, alone.tour), score_tour(field, polished.tour)
         assert b.valid and b.flight_time_s <= a.flight_time_s + 1e-9
-        assert info["before_s"] == pytest.approx(a.flight_time_s, abs=1e-9)
+        assert info["best_rollout_s"] == pytest.approx(a.flight_time_s, abs=1e-9)
         assert info["after_s"] == pytest.approx(b.flight_time_s, abs=1e-9)
-        assert info["kept"] == (polished.tour != alone.tour)
+        assert info["rollouts_polished"] == 1
+        assert info["faster"] == (polished.tour != alone.tour)
+
+
+def test_every_crop_rollout_is_polished_and_ranked_after_it(rl):
+    field = _suite("creek-10x10")  # beyond the 8x8 canvas: crop rollouts
+    res = rl.plan(field, seed=0, time_limit_s=2.0)
+    info = res.info["polish"]
+    assert info["rollouts_polished"] == res.info["rollouts"] > 1
+    flight = score_tour(field, res.tour).flight_time_s
+    assert flight == pytest.approx(info["after_s"], abs=1e-9)
+    assert flight <= info["best_rollout_s"] + 1e-9  # never slower than the best rollout
 
 
 def test_shipped_metrics_reproduce():

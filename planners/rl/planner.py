@@ -32,7 +32,7 @@ from planners.rl.policy import (
     weights_label,
     weights_path,
 )
-from planners.rl.polish import polish_path, polish_reserve_s, warm_polish
+from planners.rl.polish import PathPolish, polish_reserve_s, warm_polish
 from planners.rl.rollout import (
     BIG_CROPS,
     CROP,
@@ -203,31 +203,47 @@ class RLPlanner:
         return best, {**extra, "rollouts": rollouts, "best": label}
 
     def _plan_big(
-        self, field: Field, seed: int | None, limit: float | None, watch: Stopwatch
+        self,
+        field: Field,
+        seed: int | None,
+        limit: float | None,
+        watch: Stopwatch,
+        polish: PathPolish | None = None,
     ) -> tuple[tuple[int, ...], dict[str, Any]]:
         """A field beyond the canvas: crop rollouts, the fastest kept (see :class:`RLPlanner`).
 
         Without a time limit, one greedy rollout on the ``crop`` crop. With one: greedy
         rollouts on the crops of :data:`BIG_CROPS` (``crop`` first), then rollouts that sample
         the policy (temperature :data:`SAMPLE_TEMPERATURE`, seeded) while the budget allows
-        another; the policy's tours are ranked by :func:`agri_gym.costs.tour_time_s`, the
-        objective (under the field's motion model).
+        another; each complete rollout is descended by ``polish`` (when given) and the tours
+        are ranked by :func:`agri_gym.costs.tour_time_s`, the objective (under the field's
+        motion model).
         """
         deadline = None if limit is None else watch.started + 0.95 * limit
+        reserve = 0.0 if polish is None or limit is None else polish_reserve_s(field, limit)
         t0 = time.perf_counter()
         tour, extra = crop_rollout(
-            self.model, field, crop=self.crop, deadline=deadline, threads=self.threads
+            self.model,
+            field,
+            crop=self.crop,
+            deadline=None if deadline is None else deadline - reserve,
+            threads=self.threads,
         )
+        label = f"greedy, crop {self.crop}"
         if deadline is None or extra["appended_after_deadline"]:
-            return tour, {**extra, "rollouts": 1, "best": f"greedy, crop {self.crop}"}
+            return self._polish_one(field, tour, polish, deadline, {**extra, "best": label})
         per_cell_s = (time.perf_counter() - t0) / self.crop**2  # per crop cell, whole rollout
-        best, best_s, label = tour, tour_time_s(field, tour), f"greedy, crop {self.crop}"
+        raw_best_s = tour_time_s(field, tour)
+        t1 = time.perf_counter()
+        best = tour if polish is None else polish(tour, deadline)
+        polish_s = time.perf_counter() - t1
+        best_s = tour_time_s(field, best)
         rng = np.random.default_rng(seed)
         queue = [c for c in BIG_CROPS if c != self.crop]
         rollouts = 1
         while True:
             crop, sampled = (queue.pop(0), False) if queue else (self.crop, True)
-            need = per_cell_s * max(crop, 13) ** 2
+            need = per_cell_s * max(crop, 13) ** 2 + polish_s
             if time.perf_counter() + 1.2 * need > deadline:
                 if sampled:
                     break
@@ -236,7 +252,7 @@ class RLPlanner:
                 self.model,
                 field,
                 crop=crop,
-                deadline=deadline,
+                deadline=deadline - polish_s,
                 threads=self.threads,
                 rng=rng if sampled else None,
                 temperature=SAMPLE_TEMPERATURE,
@@ -244,34 +260,40 @@ class RLPlanner:
             rollouts += 1
             if info["appended_after_deadline"]:
                 break  # cut short: not the policy's tour
+            raw_best_s = min(raw_best_s, tour_time_s(field, cand))
+            if polish is not None:
+                t1 = time.perf_counter()
+                cand = polish(cand, deadline)
+                polish_s = time.perf_counter() - t1
             value = tour_time_s(field, cand)
             if value < best_s:
                 best, best_s = cand, value
                 kind = f"sampled (T={SAMPLE_TEMPERATURE})" if sampled else "greedy"
                 label = f"{kind}, crop {crop}"
-        return best, {**extra, "rollouts": rollouts, "best": label}
+        more: dict[str, Any] = {**extra, "rollouts": rollouts, "best": label}
+        if polish is not None:
+            more["polish"] = polish.info(raw_best_s, best_s)
+        return best, more
 
-    def _reserve(self, field: Field, limit: float | None) -> float:
-        """Seconds of ``limit`` kept from the rollouts for the polish (0 without one)."""
-        if self.polish is None or limit is None:
-            return 0.0
-        return polish_reserve_s(field, limit)
-
-    def _polished(
-        self,
+    @staticmethod
+    def _polish_one(
         field: Field,
         tour: tuple[int, ...],
+        polish: PathPolish | None,
+        deadline: float | None,
         extra: dict[str, Any],
-        seed: int | None,
-        watch: Stopwatch,
-        limit: float | None,
     ) -> tuple[tuple[int, ...], dict[str, Any]]:
-        """The policy's open path after :func:`planners.rl.polish.polish_path` (with a polish)."""
-        if self.polish is None:
+        """One rollout's tour, polished when it is complete and a polish is given."""
+        extra = {"rollouts": 1, **extra}
+        if polish is None or len(tour) != field.n_targets:
             return tour, extra
-        deadline = None if limit is None else watch.started + 0.95 * limit
-        better, info = polish_path(field, tour, deadline, 0 if seed is None else seed)
-        return better, {**extra, "polish": info}
+        before = tour_time_s(field, tour)
+        tour = polish(tour, deadline)
+        return tour, {**extra, "polish": polish.info(before, tour_time_s(field, tour))}
+
+    def _polisher(self, field: Field, seed: int | None) -> PathPolish | None:
+        """The descent for ``field``'s rollouts (``None`` without a polish)."""
+        return None if self.polish is None else PathPolish(field, 0 if seed is None else seed)
 
     def _plan_split(
         self, field: Field, seed: int | None, limit: float | None, watch: Stopwatch
@@ -283,16 +305,15 @@ class RLPlanner:
             fld: Field, *, seed: int | None = None, time_limit_s: float | None = None
         ) -> PlanResult:
             clock = Stopwatch()
-            reserve = self._reserve(fld, time_limit_s)
-            rollout_s = None if time_limit_s is None else time_limit_s - reserve
+            polish = self._polisher(fld, seed)
             if fits:
                 tour, complete, steps = rollout(self.model, fld, threads=self.threads)
+                deadline = None if time_limit_s is None else clock.started + 0.95 * time_limit_s
                 more: dict[str, Any] = {"steps": steps}
+                tour, more = self._polish_one(fld, tour, polish, deadline, more)
             else:
-                tour, more = self._plan_big(fld, seed, rollout_s, clock)
+                tour, more = self._plan_big(fld, seed, time_limit_s, clock, polish)
                 complete = len(tour) == fld.n_targets
-            if complete:
-                tour, more = self._polished(fld, tour, more, seed, clock, time_limit_s)
             return PlanResult(tour if complete else (), clock.wall_s, clock.wall_s, self.name,
                               {**more, "feasible": complete})  # fmt: skip
 
@@ -335,15 +356,15 @@ class RLPlanner:
                 complete, steps = bool(tour), int(extra.get("steps", 0))
             elif fits:
                 tour, complete, steps = rollout(self.model, field, threads=self.threads)
-                if complete:
-                    tour, extra = self._polished(field, tour, extra, seed, watch, limit)
+                deadline = None if limit is None else watch.started + 0.95 * limit
+                tour, more = self._polish_one(
+                    field, tour, self._polisher(field, seed), deadline, {}
+                )
+                extra.update({k: v for k, v in more.items() if k == "polish"})
             else:
-                rollout_s = None if limit is None else limit - self._reserve(field, limit)
-                tour, more = self._plan_big(field, seed, rollout_s, watch)
+                tour, more = self._plan_big(field, seed, limit, watch, self._polisher(field, seed))
                 extra.update(more)
                 complete, steps = len(tour) == field.n_targets, int(extra["steps"])
-                if complete:
-                    tour, extra = self._polished(field, tour, extra, seed, watch, limit)
         info = {
             "feasible": complete,
             "steps": steps,

@@ -1,14 +1,14 @@
-"""The classical end of ``rl``'s default: the policy's open path, polished by the shared descent.
+"""The classical end of ``rl``'s default: each policy rollout polished by the shared descent.
 
 Issue 24 asks the planner to use its budget with more rollouts "or a policy-guided local
-search"; issue 20 asks every registered default to come within 5% of the best planner. The
-policy's best rollout is the start of :func:`planners.search.descend` (2-opt and or-opt on
-candidate lists, the kernels the GA and the decomposition use), which runs to a local optimum
-or the deadline. Its leg costs are the travel times (a distance proxy under stop-and-turn), so
-the descended path is kept only where the field's own objective,
-:func:`agri_gym.costs.tour_time_s` under its motion model, says it is faster: the polish never
-returns a slower tour. Measured (irregular 12x12 at 3 s, 20x20 at 10 s, against LKH at the
-same budget): the policy's path +7.4% / +1.7%, polished +1.6% / +0.5%, in 0.02 s of descent.
+search"; issue 20 asks every registered default to come within 5% of the best planner. Every
+complete rollout of the policy is the start of :func:`planners.search.descend` (2-opt and
+or-opt on candidate lists, the kernels the GA and the decomposition use), run to a local
+optimum or the deadline, and the rollouts are ranked after it, so the policy chooses where the
+descent starts. Its leg costs are the travel times (a distance proxy under stop-and-turn), so a
+descended path is kept only where the field's own objective, :func:`agri_gym.costs.tour_time_s`
+under its motion model, says it is faster: a polish never returns a slower tour than its
+rollout. The leg lists are built once per field and plan.
 """
 
 from __future__ import annotations
@@ -20,24 +20,24 @@ import numpy as np
 
 from agri_gym.costs import tour_time_s
 from agri_gym.field import Field
-from planners.search.legs import DENSE_MAX_TARGETS, leg_costs
+from planners.search.legs import DENSE_MAX_TARGETS, LegCosts, leg_costs
 from planners.search.local_search import descend
 
 __all__ = [
     "CANDIDATES",
     "POLISH_SHARE",
     "POLISH_S_PER_TARGET",
-    "polish_path",
+    "PathPolish",
     "polish_reserve_s",
     "warm_polish",
 ]
 
 #: Candidate list size of the descent.
 CANDIDATES = 10
-#: Most of a budget kept for the polish (the rollouts have the rest).
+#: Most of a budget kept for the first polish (the rollouts have the rest).
 POLISH_SHARE = 0.25
-#: Seconds per target the polish is expected to take, leg lists included (measured here from
-#: a greedy start: 0.05 s at 302 targets, 0.7 s at 1,948, 2.1 s at 8,394; a policy's path
+#: Seconds per target the first polish is expected to take, leg lists included (measured here
+#: from a greedy start: 0.05 s at 302 targets, 0.7 s at 1,948, 2.1 s at 8,394; a policy's path
 #: starts closer to its local optimum).
 POLISH_S_PER_TARGET = 3e-4
 
@@ -49,35 +49,49 @@ def polish_reserve_s(field: Field, limit_s: float) -> float:
     return min(POLISH_SHARE * limit_s, 0.02 + POLISH_S_PER_TARGET * field.n_targets)
 
 
-def polish_path(
-    field: Field, tour: tuple[int, ...], deadline: float | None, seed: int
-) -> tuple[tuple[int, ...], dict[str, Any]]:
-    """``tour`` (an open path over every target, the start first) after the descent.
+class PathPolish:
+    """The descent of open paths over one field, its leg lists built on first use.
 
     Args:
-        field: the field the path covers (its motion model prices the result).
-        tour: the policy's path, as cells.
-        deadline: a ``time.perf_counter()`` reading the descent stops at (``None``: none).
-        seed: the descent's move order.
+        field: the field the paths cover (its motion model prices the results).
+        seed: the descents' move order (one generator for every call).
 
-    Returns:
-        ``(tour, info)``: the faster of the two paths, and ``info`` with the flight times before
-        and after and whether the polished one was kept.
+    Attributes:
+        calls: paths given; kept: how many of them the descent made faster.
     """
-    before = tour_time_s(field, tour)
-    info: dict[str, Any] = {"polish": "local-search", "before_s": before, "kept": False}
-    n = field.n_targets
-    if n < 4 or len(tour) != n or (deadline is not None and time.perf_counter() >= deadline):
-        return tour, {**info, "after_s": before}
-    positions = np.asarray(field.target_position)[np.asarray(tour, dtype=np.int64)]
-    legs = leg_costs(field, min(CANDIDATES, n - 1), DENSE_MAX_TARGETS)
-    out = descend(legs, positions.astype(np.int64), np.random.default_rng(seed), deadline)
-    targets = np.asarray(field.targets)
-    polished = tuple(int(c) for c in targets[out])
-    after = tour_time_s(field, polished)
-    if polished[0] != tour[0] or after >= before:
-        return tour, {**info, "after_s": before}
-    return polished, {**info, "after_s": after, "kept": True}
+
+    def __init__(self, field: Field, seed: int) -> None:
+        self.field = field
+        self.rng = np.random.default_rng(seed)
+        self.calls = 0
+        self.kept = 0
+        self._legs: LegCosts | None = None
+
+    def __call__(self, tour: tuple[int, ...], deadline: float | None) -> tuple[int, ...]:
+        """``tour`` (every target once, the start first) after the descent, never slower."""
+        self.calls += 1
+        field, n = self.field, self.field.n_targets
+        if n < 4 or len(tour) != n or (deadline is not None and time.perf_counter() >= deadline):
+            return tour
+        if self._legs is None:
+            self._legs = leg_costs(field, min(CANDIDATES, n - 1), DENSE_MAX_TARGETS)
+        positions = np.asarray(field.target_position)[np.asarray(tour, dtype=np.int64)]
+        out = descend(self._legs, positions.astype(np.int64), self.rng, deadline)
+        polished = tuple(int(c) for c in np.asarray(field.targets)[out])
+        if polished[0] != tour[0] or tour_time_s(field, polished) >= tour_time_s(field, tour):
+            return tour
+        self.kept += 1
+        return polished
+
+    def info(self, before_s: float, after_s: float) -> dict[str, Any]:
+        """What the polish did, for ``PlanResult.info["polish"]``."""
+        return {
+            "polish": "local-search",
+            "rollouts_polished": self.calls,
+            "faster": self.kept,
+            "best_rollout_s": before_s,
+            "after_s": after_s,
+        }
 
 
 def warm_polish() -> None:
@@ -87,4 +101,4 @@ def warm_polish() -> None:
         return
     _WARM = True
     tiny = Field.rectangle(3, 4)
-    polish_path(tiny, tuple(int(c) for c in tiny.targets), None, 0)
+    PathPolish(tiny, 0)(tuple(int(c) for c in tiny.targets), None)
