@@ -20,7 +20,7 @@ peers), :mod:`~planners.decompose` (the QUBO decomposition), :mod:`~planners.qub
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 from agri_gym.checks import describe
 from agri_gym.field import Field
@@ -30,6 +30,7 @@ from planners.base import Planner, PlanResult, Stopwatch, check_settings, defaul
 from planners.engine import engine_client
 from planners.fleet import FleetPlanner, check_fleet
 from planners.fleet.mtsp_fleet import FleetMTSPPlanner
+from planners.fleet.qubo_fleet import QuboFleetPlanner
 from planners.ga import PAPER_PARAMS as GA_PAPER_PARAMS
 from planners.ga import GAPlanner
 from planners.missions import (
@@ -154,8 +155,9 @@ def make(
     for energy and its sorties polished by payload (:class:`planners.missions.EnergyObjective`).
     With ``n_drones=K`` (or a ``fleet``) it plans one mission per drone
     (:class:`planners.fleet.FleetPlanner`: a giant tour, its min-max split, moves, a conflict-free
-    stagger); its result's ``tours`` holds one tour per drone and ``start_s`` their take-off
-    times. ``n_drones=1`` is the planner itself.
+    stagger; for ``"qubo"`` on small fields :class:`planners.fleet.qubo_fleet.QuboFleetPlanner`,
+    the fleet QUBO); its result's ``tours`` holds one tour per drone and ``start_s`` their
+    take-off times. ``n_drones=1`` is the planner itself.
     """
     if fleet is not None and not isinstance(fleet, FleetSpec):
         raise TypeError(f"fleet must be a FleetSpec or None, got {type(fleet).__name__}")
@@ -172,7 +174,8 @@ def make(
     native = objective in getattr(REGISTRY[base], "native_objectives", ()) and objective != "time"
     if native:
         settings["objective"] = objective
-    planner: Planner = with_limits(REGISTRY[base](**settings))
+    inner = REGISTRY[base](**settings)
+    planner: Planner = with_limits(inner)
     if objective == "energy" and not native:
         planner = EnergyObjective(planner)
     if n_drones is None and fleet is None:
@@ -180,6 +183,11 @@ def make(
     spec = check_fleet(n_drones if n_drones is not None else fleet.n_drones, fleet)  # type: ignore[union-attr]
     if spec.n_drones == 1 and fleet is None:
         return planner
+    if isinstance(inner, QuboPlanner) and objective == "time":
+        # the fleet QUBO on small fields, this FleetPlanner (the decomposition) above
+        decomposition = FleetPlanner(planner, spec.n_drones, spec)
+        qubo_fleet = QuboFleetPlanner(spec.n_drones, spec, qubo=inner, decomposition=decomposition)
+        return cast(Planner, qubo_fleet)  # its name is a ClassVar, as the other fleet planners'
     return FleetPlanner(planner, spec.n_drones, spec)
 
 

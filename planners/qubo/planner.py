@@ -179,6 +179,10 @@ class QuboPlanner:
             # (a cold first 2 s plan() took 10.5 s).
             self.warmup_s = warmup("all")
 
+    def resolved_backend(self) -> str:
+        """``"local"`` or ``"amplify-ae"``: the backend ``"auto"`` stands for here."""
+        return _resolve_backend(self.backend, self.token)
+
     def client(
         self, backend: str, limit_s: float, seed: int | None, num_replicas: int | None = None
     ) -> Any:

@@ -44,6 +44,7 @@ from agri_gym.field import Field
 from agri_gym.sorties import LIMIT_RTOL
 from agri_gym.tour import score_tour
 from planners.missions.splitting import split
+from planners.qubo.slots import slot_block, slot_columns, slot_legs
 
 __all__ = ["DOSE_UNITS", "MISSION_MAX_TARGETS", "MissionModel", "build_mission_model", "solve"]
 
@@ -77,17 +78,14 @@ class MissionModel:
         self, field: Field, x: np.ndarray
     ) -> tuple[tuple[int, ...], tuple[int, ...]] | None:
         """:meth:`decode` of the ``(K, P, K P)`` 0/1 array of the slot variables."""
-        x = np.asarray(x, dtype=np.int8).reshape(self.sorties, self.slots, -1)
-        flat = x.reshape(self.sorties * self.slots, -1)
-        if (flat.sum(axis=1) != 1).any() or (flat.sum(axis=0) != 1).any():
+        columns = slot_columns(x, self.sorties, self.slots, len(self.others))
+        if columns is None:
             return None
-        cols = np.argmax(x, axis=2)
-        m = len(self.others)
         targets = field.targets
         tour = [field.start]
         order = [field.start]
         for k in range(self.sorties):
-            cells = [int(targets[self.others[c]]) for c in cols[k].tolist() if c < m]
+            cells = [int(targets[self.others[c]]) for c in columns[k]]
             if cells:
                 tour += [*cells, field.start]
                 order += cells
@@ -119,25 +117,12 @@ def build_mission_model(field: Field, sorties: int, slots: int) -> MissionModel:
     turnaround = field.drone.turnaround_s
     big = 2.0 * float(times.max()) + turnaround
     idx = np.asarray(others, dtype=np.int64)
-    leg = np.zeros((n_slots, n_slots))
-    leg[:m, :m] = times[np.ix_(idx, idx)]
-    leg[:m, m:] = times[idx, start][:, None]
-    leg[m:, :m] = big
-    out = np.zeros(n_slots)
-    out[:m] = times[start, idx]
-    home = np.zeros(n_slots)
-    home[:m] = times[idx, start]
-    flies = np.arange(n_slots) < m
-    gen = amplify.VariableGenerator()
-    y = gen.array("Binary", shape=(sorties, slots, n_slots))
-    objective: Any = -turnaround
-    for k in range(sorties):
-        first = out + np.where(flies, turnaround, big if k == 0 else 0.0)
-        objective += (y[k, 0] * first).sum() + (y[k, slots - 1] * home).sum()
-        for p in range(slots - 1):
-            objective += amplify.einsum("i,ij,j->", y[k, p], leg, y[k, p + 1])
-    flat = y.reshape(n_slots, n_slots)
-    constraints = big * (amplify.one_hot(flat, axis=1) + amplify.one_hot(flat, axis=0))
+    legs = slot_legs(times, start, others, n_slots, big)
+    # a sortie that flies costs a turnaround; an idle first one carries the start's dose
+    idle_first = [big if k == 0 else 0.0 for k in range(sorties)]
+    first = np.stack([legs.out + np.where(legs.flies, turnaround, e) for e in idle_first])
+    y, objective, constraints = slot_block(legs, first, sorties, slots, big)
+    objective = objective - turnaround
     drone = field.drone
     if drone.tank_l is not None:
         dose = field.target_dose_l
