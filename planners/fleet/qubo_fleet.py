@@ -4,10 +4,12 @@ Up to ``max_targets`` targets (:data:`planners.qubo.fleet_model.FLEET_MAX_TARGET
 included) the K drones are routed at once by the fleet model of
 :mod:`planners.qubo.fleet_model` (the drone index in the variables), solved by the
 QUBO planner's own client (the local engine, or Amplify AE where a token is set) for the
-native fleet planners' search share of the budget (:class:`planners.fleet.native.FleetSetup`);
-its routes are then flown as every native fleet planner's: each cut into sorties by the optimal
-split under the tank and the battery, staggered conflict-free, the routes' concatenation
-re-split with the take-off offsets, all re-scored by :func:`agri_gym.score_fleet`. Above the
+native fleet planners' search share of the budget (:class:`planners.fleet.native.FleetSetup`).
+Of its samples, the one whose routes give the least makespan when each is cut into sorties
+(:func:`planners.fleet.piece_mission`, the scorer's numbers) is flown as every native fleet
+planner's routes are: each cut into sorties by the optimal split under the tank and the
+battery, staggered conflict-free, the routes' concatenation re-split with the take-off
+offsets, all re-scored by :func:`agri_gym.score_fleet`. Above the
 threshold (and with one target to share) the QUBO planner plans a giant open path by its
 decomposition and :class:`planners.fleet.FleetPlanner` splits it among the drones.
 ``info["fleet_path"]`` says which ran; the native path's ``info["fleet_qubo"]`` holds the
@@ -26,7 +28,7 @@ from agri_gym.field import Field, check_field
 from planners.base import Planner, PlanResult
 from planners.fleet.native import FleetSetup, NativeFleetPlanner
 from planners.fleet.planner import FleetPlanner
-from planners.fleet.split import check_drones
+from planners.fleet.split import check_drones, piece_mission
 from planners.qubo import QuboPlanner
 from planners.qubo.fleet_model import FLEET_MAX_TARGETS, build_fleet_model, solve_fleet_model
 
@@ -39,6 +41,9 @@ DECOMPOSITION_PATH = "decomposition (a giant QUBO path, its min-max split: plann
 #: Seconds kept from the search for Amplify's conversion and the decoding of the samples
 #: (measured 0.02-0.06 s at 16 targets, K = 2-4).
 CONVERSION_S = 0.06
+#: Share of the budget for pricing the samples' routes after the search (each drone's route
+#: cut into sorties by :func:`planners.fleet.piece_mission`, a few ms a sample at 16 targets).
+PRICE_SHARE = 0.1
 
 
 @dataclass
@@ -104,7 +109,15 @@ class QuboFleetPlanner(NativeFleetPlanner):
             limit = max(0.02, setup.search_s - CONVERSION_S)
             client = self.qubo.client(backend, limit, setup.seed)
             t1 = time.perf_counter()
-            routes, info = solve_fleet_model(fm, client)
+            field, start = setup.field, setup.field.start
+
+            def makespan(routes: list[list[int]]) -> float:
+                """The longest drone's mission: its route cut into sorties, scorer's numbers."""
+                return max(piece_mission(field, [start, *setup.cells(r)])[0] for r in routes)
+
+            routes, info = solve_fleet_model(
+                fm, client, price=makespan, deadline=t1 + limit + PRICE_SHARE * setup.limit_s
+            )
             solve_s = time.perf_counter() - t1
         info = {
             **info,

@@ -24,8 +24,11 @@ only ``P = ceil(m / K) + slack`` slots (:data:`SLACK_SLOTS`), and the balance te
 ``balance_s``: the median over the targets of the travel time to their nearest other target,
 so one target moved from the fuller drone to the emptier saves about what it costs to fly).
 What minimises the sum of route times plus balance is not always the least makespan, so
-:func:`solve_fleet_model` decodes every sample the engine returns and keeps the routes whose
-longest route time is least (the sum, then the model's objective, breaking ties). The
+:func:`solve_fleet_model` decodes every sample the engine returns, ranks them by their longest
+route time (the sum, then the model's objective, breaking ties) and, given the caller's
+pricing (the planner: each route cut into sorties by the optimal split, timed by the scorer's
+numbers, so the motion model and the tank count), keeps the sample whose priced makespan is
+least. The
 tank and the battery are not in the model: the planner cuts each drone's route into sorties
 afterwards (:mod:`planners.fleet.qubo_fleet`).
 """
@@ -33,7 +36,8 @@ afterwards (:mod:`planners.fleet.qubo_fleet`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -189,12 +193,23 @@ def build_fleet_model(
     )
 
 
-def solve_fleet_model(fm: FleetModel, client: Any) -> tuple[list[list[int]], dict[str, Any]]:
+def solve_fleet_model(
+    fm: FleetModel,
+    client: Any,
+    *,
+    price: Callable[[list[list[int]]], float] | None = None,
+    deadline: float | None = None,
+) -> tuple[list[list[int]], dict[str, Any]]:
     """The routes of the engine's samples with the least longest route, and what happened.
 
     Args:
         fm: the model (:func:`build_fleet_model`).
         client: an Amplify client (the local engine's or Amplify AE's) with its search time.
+        price: the makespan of a sample's routes as the caller flies them (the planner: each
+            route's best cut into sorties, timed by the scorer's numbers); the samples are
+            priced in the order of their longest route time until ``deadline``, and the least
+            price wins. ``None``: the longest route time decides.
+        deadline: a ``time.perf_counter()`` value that ends the pricing (``None``: price all).
 
     Returns:
         ``(routes, info)``: one route per drone (matrix indices, the station left out; all
@@ -204,20 +219,13 @@ def solve_fleet_model(fm: FleetModel, client: Any) -> tuple[list[list[int]], dic
     import amplify
 
     result = amplify.solve(fm.model, client, filter_solution=False)
-    best: tuple[float, float, float, list[list[int]]] | None = None
-    feasible = 0
-    least_objective = math.inf
+    ranked: dict[tuple[tuple[int, ...], ...], tuple[float, float, float]] = {}
     for sol in result.solutions:
         routes = fm.decode(sol.values) if sol.feasible else None
         if routes is None:
             continue
-        feasible += 1
         times = fm.route_times_s(routes)
-        objective = fm.objective_s(routes)
-        least_objective = min(least_objective, objective)
-        key = (max(times), sum(times), objective, routes)
-        if best is None or key[:3] < best[:3]:
-            best = key
+        ranked[tuple(tuple(r) for r in routes)] = (max(times), sum(times), fm.objective_s(routes))
     info: dict[str, Any] = {
         "drones": fm.drones,
         "slots": fm.slots,
@@ -225,14 +233,25 @@ def solve_fleet_model(fm: FleetModel, client: Any) -> tuple[list[list[int]], dic
         "balance_s": fm.balance_s,
         "closed": fm.closed,
         "num_solutions": len(result.solutions),
-        "feasible_solutions": feasible,
+        "feasible_solutions": sum(1 for sol in result.solutions if sol.feasible),
+        "distinct_samples": len(ranked),
     }
-    if best is None:
+    if not ranked:
         return [[] for _ in range(fm.drones)], {**info, "fallback": "no sample kept one-hot"}
+    order = sorted(ranked, key=lambda r: ranked[r])
+    best = order[0]
+    if price is not None:
+        priced: list[tuple[float, tuple[float, float, float], tuple[tuple[int, ...], ...]]] = []
+        for routes_key in order:
+            if priced and deadline is not None and time.perf_counter() > deadline:
+                break
+            priced.append((price([list(r) for r in routes_key]), ranked[routes_key], routes_key))
+        best = min(priced)[2]
+        info.update(priced_samples=len(priced), priced_makespan_s=min(priced)[0])
     info.update(
-        longest_route_s=best[0],
-        routes_sum_s=best[1],
-        objective_s=best[2],
-        least_objective_s=least_objective,
+        longest_route_s=ranked[best][0],
+        routes_sum_s=ranked[best][1],
+        objective_s=ranked[best][2],
+        least_objective_s=min(v[2] for v in ranked.values()),
     )
-    return best[3], info
+    return [list(r) for r in best], info
