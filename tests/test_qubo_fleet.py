@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 
 import numpy as np
 import pytest
@@ -181,3 +182,16 @@ def test_bad_input() -> None:
         build_fleet_model(times[:, :3], 2)
     with pytest.raises(TypeError, match="qubo"):
         QuboFleetPlanner(2, qubo="local")  # type: ignore[arg-type]
+
+
+@pytest.mark.cloud
+@pytest.mark.skipif(not os.environ.get("AMPLIFY_TOKEN"), reason="needs AMPLIFY_TOKEN")
+def test_amplify_ae_solves_the_fleet_model() -> None:
+    field = Field.rectangle(3, 4)
+    result = planners.make("qubo", n_drones=2, backend="amplify-ae").plan(
+        field, seed=0, time_limit_s=5.0
+    )
+    assert result.info["fleet_path"] == NATIVE_PATH
+    assert result.info["fleet_qubo"]["backend"] == "amplify-ae"
+    score = score_fleet(field, result.tours, fleet=FleetSpec(2), start_s=result.start_s)
+    assert score.valid and score.conflicts == ()
