@@ -97,6 +97,7 @@ def run_one(field: Field, method: str, k: int, seed: int, budget: float, cap: in
         "path": str(result.info.get("fleet_path", method)).split(" (")[0],
         "num_variables": qubo.get("num_variables", ""),
         "samples": qubo.get("feasible_solutions", ""),
+        "flown": qubo.get("flown_candidates", ""),
         "fallback": result.info.get("fallback", ""),
     }
 
@@ -120,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         for k in ks:
             planner_for(method, k, args.max_targets).plan(make_field("2x4"), time_limit_s=0.5)
     rows = []
-    header = "field targets k method seed makespan_s wall_s valid conflicts path vars samples"
+    header = "field targets k method seed makespan_s wall_s valid conflicts path vars samples flown"
     print(header, flush=True)
     for field in fields:
         for k in ks:
@@ -132,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
                         f"{row['field']} {row['targets']} {k} {method} {seed} "
                         f"{row['makespan_s']:.1f} {row['wall_s']:.2f} {row['valid']} "
                         f"{row['conflicts']} {row['path']!r} {row['num_variables']} "
-                        f"{row['samples']} {row['fallback'][:60]!r}",
+                        f"{row['samples']} {row['flown']} {row['fallback'][:60]!r}",
                         flush=True,
                     )
     print(f"\n| field | targets | K | {' | '.join(methods)} | wall max {methods[0]} |")

@@ -82,8 +82,9 @@ def test_the_engine_finds_the_fleet_models_optimum(
     fm = build_fleet_model(_station_first(field), k_count, closed=closed)
     assert fm.num_variables == (k_count * fm.slots) ** 2
     optimum = _brute_force(fm)
-    routes, info = solve_fleet_model(fm, engine_client(time_limit_s=0.3, seed=1))
-    assert info["feasible_solutions"] >= 1
+    ranked, info = solve_fleet_model(fm, engine_client(time_limit_s=0.3, seed=1))
+    assert info["feasible_solutions"] >= 1 and len(ranked) == info["distinct_samples"]
+    routes = ranked[0]
     assert info["least_objective_s"] == pytest.approx(optimum, rel=1e-9)
     assert sorted(t for r in routes for t in r) == list(range(1, fm.targets + 1))
     # the routes kept are the samples' least longest route, never below the model's own bound

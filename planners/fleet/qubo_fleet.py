@@ -21,13 +21,14 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
+from math import inf
 from typing import Any, ClassVar
 
 from agri_gym.checks import check_positive_int
 from agri_gym.field import Field, check_field
 from planners.base import Planner, PlanResult
 from planners.fleet.native import FleetSetup, NativeFleetPlanner
-from planners.fleet.planner import FleetPlanner
+from planners.fleet.planner import FleetPlanner, plan_from_pieces
 from planners.fleet.split import check_drones, piece_mission
 from planners.qubo import QuboPlanner
 from planners.qubo.fleet_model import FLEET_MAX_TARGETS, build_fleet_model, solve_fleet_model
@@ -44,6 +45,9 @@ CONVERSION_S = 0.06
 #: Share of the budget for pricing the samples' routes after the search (each drone's route
 #: cut into sorties by :func:`planners.fleet.piece_mission`, a few ms a sample at 16 targets).
 PRICE_SHARE = 0.1
+#: The best-priced samples flown whole (sorties, the stagger, the station's queue) to choose
+#: among them (about 0.1 s each at 16 targets).
+FLOWN_CANDIDATES = 4
 
 
 @dataclass
@@ -100,6 +104,12 @@ class QuboFleetPlanner(NativeFleetPlanner):
         """The drones' routes from the fleet model's samples (module docstring)."""
         assert self.qubo is not None  # set in __post_init__
         backend = self.qubo.resolved_backend()
+        field, start = setup.field, setup.field.start
+
+        def makespan(routes: list[list[int]]) -> float:
+            """The longest drone's mission: its route cut into sorties, scorer's numbers."""
+            return max(piece_mission(field, [start, *setup.cells(r)])[0] for r in routes)
+
         with setup.watch.solver():
             t0 = time.perf_counter()
             # the way home priced where the drones fly sorties (they end at the station)
@@ -109,21 +119,56 @@ class QuboFleetPlanner(NativeFleetPlanner):
             limit = max(0.02, setup.search_s - CONVERSION_S)
             client = self.qubo.client(backend, limit, setup.seed)
             t1 = time.perf_counter()
-            field, start = setup.field, setup.field.start
-
-            def makespan(routes: list[list[int]]) -> float:
-                """The longest drone's mission: its route cut into sorties, scorer's numbers."""
-                return max(piece_mission(field, [start, *setup.cells(r)])[0] for r in routes)
-
-            routes, info = solve_fleet_model(
+            ranked, info = solve_fleet_model(
                 fm, client, price=makespan, deadline=t1 + limit + PRICE_SHARE * setup.limit_s
             )
             solve_s = time.perf_counter() - t1
+            routes, flown = _flown_best(setup, ranked)
         info = {
             **info,
+            **flown,
             "backend": backend,
             "solver_limit_s": limit,
             "build_s": build_s,
             "solve_s": solve_s,
         }
         return routes, {"fleet_qubo": info, "fallback": info.pop("fallback", "")}
+
+
+def _flown_best(
+    setup: FleetSetup, ranked: list[list[list[int]]]
+) -> tuple[list[list[int]], dict[str, Any]]:
+    """The best of the first :data:`FLOWN_CANDIDATES` samples as flown, and how many were.
+
+    Each is flown whole (:func:`planners.fleet.plan_from_pieces`: sorties, the stagger, the
+    station's queue) while the time left holds it and the final plan (three times the
+    measured cost of one, plus the post-processing's estimate); the first stays when none is.
+    """
+    if not ranked:
+        return [], {}
+    deadline = setup.watch.started + setup.limit_s
+    best: tuple[float, int] | None = None
+    cost = 0.0
+    flown = 0
+    for i, routes in enumerate(ranked[:FLOWN_CANDIDATES]):
+        if time.perf_counter() + 3 * cost + setup.post_s > deadline:
+            break
+        pieces = [setup.cells(r) for r in routes if r]
+        while len(pieces) < setup.fleet.n_drones:  # every drone flies (as fleet_result does)
+            longest = max(range(len(pieces)), key=lambda r: len(pieces[r]))
+            pieces.append([pieces[longest].pop()])
+        t0 = time.perf_counter()
+        try:
+            plan = plan_from_pieces(
+                setup.field, pieces, setup.fleet, deadline=deadline, resplit=False
+            )
+        except ValueError:  # a piece no mission can fly
+            continue
+        cost = max(cost, time.perf_counter() - t0)
+        flown += 1
+        key = (plan.score.makespan_s if plan.score.valid and not plan.score.conflicts else inf, i)
+        if best is None or key < best:
+            best = key
+    if best is None:
+        return ranked[0], {"flown_candidates": 0}
+    return ranked[best[1]], {"flown_candidates": flown, "flown_makespan_s": best[0]}

@@ -199,21 +199,22 @@ def solve_fleet_model(
     *,
     price: Callable[[list[list[int]]], float] | None = None,
     deadline: float | None = None,
-) -> tuple[list[list[int]], dict[str, Any]]:
-    """The routes of the engine's samples with the least longest route, and what happened.
+) -> tuple[list[list[list[int]]], dict[str, Any]]:
+    """The engine's distinct samples as routes, best first, and what happened.
 
     Args:
         fm: the model (:func:`build_fleet_model`).
         client: an Amplify client (the local engine's or Amplify AE's) with its search time.
         price: the makespan of a sample's routes as the caller flies them (the planner: each
             route's best cut into sorties, timed by the scorer's numbers); the samples are
-            priced in the order of their longest route time until ``deadline``, and the least
-            price wins. ``None``: the longest route time decides.
+            priced in the order of their longest route time until ``deadline``, the priced
+            ones first by price. ``None``: the longest route time decides.
         deadline: a ``time.perf_counter()`` value that ends the pricing (``None``: price all).
 
     Returns:
-        ``(routes, info)``: one route per drone (matrix indices, the station left out; all
-        empty when no sample keeps the one-hot block) and the solve's figures.
+        ``(ranked, info)``: each kept sample's routes, one per drone (matrix indices, the
+        station left out), best first (empty when no sample keeps the one-hot block), and the
+        solve's figures (of the best).
     """
     # amplify is the optional qubo extra
     import amplify
@@ -237,21 +238,22 @@ def solve_fleet_model(
         "distinct_samples": len(ranked),
     }
     if not ranked:
-        return [[] for _ in range(fm.drones)], {**info, "fallback": "no sample kept one-hot"}
+        return [], {**info, "fallback": "no sample kept one-hot"}
     order = sorted(ranked, key=lambda r: ranked[r])
-    best = order[0]
     if price is not None:
         priced: list[tuple[float, tuple[float, float, float], tuple[tuple[int, ...], ...]]] = []
         for routes_key in order:
             if priced and deadline is not None and time.perf_counter() > deadline:
                 break
             priced.append((price([list(r) for r in routes_key]), ranked[routes_key], routes_key))
-        best = min(priced)[2]
-        info.update(priced_samples=len(priced), priced_makespan_s=min(priced)[0])
+        priced.sort()
+        order = [key for *_, key in priced] + order[len(priced) :]
+        info.update(priced_samples=len(priced), priced_makespan_s=priced[0][0])
+    best = order[0]
     info.update(
         longest_route_s=ranked[best][0],
         routes_sum_s=ranked[best][1],
         objective_s=ranked[best][2],
         least_objective_s=min(v[2] for v in ranked.values()),
     )
-    return [list(r) for r in best], info
+    return [[list(r) for r in key] for key in order], info
