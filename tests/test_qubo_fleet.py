@@ -106,6 +106,19 @@ def test_the_models_objective_is_route_times_plus_balance() -> None:
     assert fm.objective_s(routes) - open_fm.objective_s(routes) == pytest.approx(homes)
 
 
+def test_the_callers_price_ranks_the_samples() -> None:
+    fm = build_fleet_model(_station_first(Field.rectangle(3, 4)), 2, closed=False)
+
+    def price(routes: list[list[int]]) -> float:  # the longest route loses: a reversed pricing
+        return -max(fm.route_times_s(routes))
+
+    ranked, info = solve_fleet_model(fm, engine_client(time_limit_s=0.2, seed=0), price=price)
+    assert info["priced_samples"] == len(ranked) == info["distinct_samples"] >= 1
+    prices = [price(r) for r in ranked]
+    assert prices == sorted(prices)
+    assert info["priced_makespan_s"] == prices[0]
+
+
 def _tank(field: Field, share: float) -> Field:
     tank = float(field.target_dose_l.sum()) / share
     return field.with_drone(DroneSpec(motion=field.drone.motion, tank_l=tank, turnaround_s=30.0))
