@@ -3,6 +3,8 @@
 Rooms: :mod:`~planners.qubo.formulation` (the paper's QUBO), :mod:`~planners.qubo.direct` (it
 solved whole by an Amplify client), :mod:`~planners.qubo.turns` (the stop-and-turn terms),
 :mod:`~planners.qubo.sortie_model` (missions of sorties in one Amplify model),
+:mod:`~planners.qubo.fleet_model` (K drones in one Amplify model), :mod:`~planners.qubo.slots`
+(the permutation block both build),
 :mod:`~planners.qubo.planner` (:class:`QuboPlanner`) and :mod:`~planners.qubo.sa` (the paper's
 simulated-annealing baseline on the same QUBO, :class:`SAPlanner`). Every public name is
 importable from here too.
@@ -10,6 +12,7 @@ importable from here too.
 
 from __future__ import annotations
 
+from planners.qubo.fleet_model import FLEET_MAX_TARGETS, FleetModel, build_fleet_model
 from planners.qubo.formulation import (
     FORMULATION_MAX_TARGETS,
     PENALTIES,
@@ -39,12 +42,14 @@ __all__ = [
     "BACKENDS",
     "DEFAULT_TIME_LIMIT_S",
     "DIRECT_MAX_TARGETS",
+    "FLEET_MAX_TARGETS",
     "FORMULATION_MAX_TARGETS",
     "MISSION_MAX_TARGETS",
     "PENALTIES",
     "QUBO_PAPER_PARAMS",
     "SA_PAPER_PARAMS",
     "AmplifyCloudError",
+    "FleetModel",
     "Penalty",
     "PenaltyQubo",
     "QuboFormulation",
@@ -53,6 +58,7 @@ __all__ = [
     "TurnQubo",
     "anneal_reads",
     "assignment_from_tour",
+    "build_fleet_model",
     "build_formulation",
     "build_mission_model",
     "build_turn_qubo",
