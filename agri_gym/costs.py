@@ -18,6 +18,7 @@ primitives on its own. Everything is vectorised over cells or legs:
 from __future__ import annotations
 
 import math
+import time
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -50,7 +51,34 @@ __all__ = [
     "run_times_s",
     "tour_time_s",
     "travel_time_matrix",
+    "warm_geometry",
 ]
+
+_GEOMETRY_WARM = False
+
+
+def warm_geometry() -> float:
+    """Load the obstacle-aware distance kernels once per process; returns the seconds it took.
+
+    A field with no-fly cells prices its legs with compiled visibility walks that numba loads
+    from its cache on first use (about 1 s here; the first compile on a machine, tens of
+    seconds). ``planners.make`` calls this, so that no ``plan()`` budget pays for it: a cold
+    0.5 s plan on an obstacle field took 1.24 s before.
+    """
+    global _GEOMETRY_WARM
+    if _GEOMETRY_WARM:
+        return 0.0
+    _GEOMETRY_WARM = True
+    t0 = time.perf_counter()
+    tiny = Field.from_ascii("S..#.\n.#...\n...#.")
+    targets = np.asarray(tiny.targets)
+    travel_time_matrix(tiny)  # the dense walks
+    fresh = Field.from_ascii("S..#.\n.#...\n...#.")
+    fresh.leg_distances_m(targets[:3], targets[-3:])  # the pairwise walks
+    fresh.leg_distance_m(int(targets[0]), int(targets[-1]))  # the one-leg walk
+    fresh.nearest_targets(3)
+    return time.perf_counter() - t0
+
 
 _T_CACHE: weakref.WeakKeyDictionary[Field, np.ndarray] = weakref.WeakKeyDictionary()
 

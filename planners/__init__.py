@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import Any, cast
 
 from agri_gym.checks import describe
+from agri_gym.costs import warm_geometry
 from agri_gym.field import Field
 from agri_gym.fleet import FleetSpec
 from planners import mtsp
@@ -163,6 +164,7 @@ def make(
     """
     if fleet is not None and not isinstance(fleet, FleetSpec):
         raise TypeError(f"fleet must be a FleetSpec or None, got {type(fleet).__name__}")
+    warm_geometry()  # the fields' distance kernels load here, not in a plan()'s budget
     if isinstance(name, str) and name in FLEET_PLANNERS:
         check_settings(name, FLEET_PLANNERS[name], params)
         k = n_drones if n_drones is not None else (fleet.n_drones if fleet else 1)

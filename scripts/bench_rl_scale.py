@@ -31,6 +31,9 @@ def main() -> None:
     parser.add_argument("--random", type=int, default=9, help="extra realistic fields")
     parser.add_argument("--lkh-limit", type=float, default=None, help="default 2 s, 10 s > 30x30")
     parser.add_argument("--out", default=None, help="append one JSON row per field here")
+    parser.add_argument(
+        "--planner", default="rl", help="rl (the default, polished) or rl-policy (the policy alone)"
+    )
     args = parser.parse_args()
 
     import planners
@@ -40,7 +43,7 @@ def main() -> None:
     from planners.bench.instances import scale_instances
 
     size = args.size
-    rl, lkh = planners.make("rl"), planners.make("lkh")
+    rl, lkh = planners.make(args.planner), planners.make("lkh")
     lkh_limit = args.lkh_limit or (10.0 if size > 30 else 2.0)
     fields = [i.field for i in scale_instances([size]) if i.name.startswith("irregular")]
     fields += [
@@ -59,6 +62,7 @@ def main() -> None:
             gaps.append(gap)
             row = {
                 "field": f.name,
+                "planner": args.planner,
                 "n_targets": f.n_targets,
                 "lkh_s": ref,
                 "rl_s": score.flight_time_s,

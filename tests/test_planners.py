@@ -20,6 +20,8 @@ import inspect
 import itertools
 import json
 import math
+import subprocess
+import sys
 import time
 from typing import Any
 
@@ -493,3 +495,14 @@ def test_every_setting_refuses_odd_values_by_naming_it(name: str) -> None:
                 planners.make(name, **{setting: odd})
             except (ValueError, TypeError) as exc:
                 assert setting in str(exc) or "planner" in str(exc), (setting, str(exc))
+
+
+def test_make_loads_the_distance_kernels_before_any_plan() -> None:
+    # a fresh process: the first obstacle-aware leg costs about 1 s of kernel loading, which
+    # make() pays so that a short plan() budget does not
+    code = (
+        "import planners; from agri_gym.costs import warm_geometry; "
+        "planners.make('greedy'); print(warm_geometry())"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert float(out.stdout.strip()) == 0.0
