@@ -285,7 +285,11 @@ def _staggered(
     if first.fallback:
         notes.append(first.fallback)
     reserve = stagger_reserve_s(field, k)
-    if resplit and k > 1 and any(starts):
+    if resplit and first.fallback:
+        # take-offs after the others land are no stagger: a re-split on them would give the
+        # late drones less and the early ones more, and the reversed order may fly together
+        notes.append("re-split with the take-off offsets skipped (sequential take-offs)")
+    elif resplit and k > 1 and any(starts):
         if time.perf_counter() + split_estimate_s(field) + reserve <= deadline:
             merged = [field.start, *(c for p in pieces for c in p)]
             again = tuple(minmax_split(field, merged, k, offsets_s=starts).tours)

@@ -35,12 +35,16 @@ from planners.fleet.quick_split import load_factor
 
 __all__ = ["LADDER", "ScoringClock", "Stagger", "stagger", "stagger_plan"]
 
-#: Multiples of the separation gap tried as a drone's take-off after the previous drone's.
-LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256)
+#: Multiples of the separation gap tried as a drone's take-off after the previous drone's. The
+#: rungs past 256 (6-24 min at 7 m/s and 10 m) are for drones whose paths cross late: on the
+#: 50 ha field of scripts/bench_fleet.py two consecutive pieces of one giant tour conflicted at
+#: every rung up to 256 and were flown one after the other (16,285 s), while 384 gap lengths
+#: apart they fly together (8,662 s).
+LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024)
 #: The least gap (seconds) between two take-offs.
 MIN_GAP_S = 0.5
 #: The rungs tried first when the time left cannot hold the whole ladder (then bisected).
-SPARSE_RUNGS = (0, 3, 7, 11, 13, 15)
+SPARSE_RUNGS = (0, 3, 7, 11, 15, 17, 19)
 #: Random take-offs tried once the ladder fails.
 RANDOM_TRIES = 48
 #: Seconds per drone and sampled instant of the separation check before one was timed
