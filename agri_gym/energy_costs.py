@@ -125,21 +125,26 @@ def least_power_w(field: Field) -> float:
     return float(power.min()) * 0.99
 
 
-def most_power_w(field: Field) -> float:
+def most_power_w(field: Field, mass_kg: float | None = None) -> float:
     """An upper bound on the power the drone ever draws (its heaviest load, any speed up to V).
 
     Every sortie of ``T`` seconds (under the motion model) then costs at most
     ``most_power_w * T`` joules: a split for time can tell where the battery cannot bind.
+
+    Args:
+        field: the field (its drone's power model, its tank or total dose).
+        mass_kg: the bound at this mass instead (power grows with mass, so it bounds every
+            stretch flown at this mass or lighter); None: the full tank's.
     """
     drone = _energy_drone(field)
-    cap = float(field.target_dose_l.sum()) if drone.tank_l is None else drone.tank_l
-    heaviest = float(drone.empty_mass_kg) + drone.liquid_density_kg_l * cap  # type: ignore[arg-type]
+    if mass_kg is None:
+        cap = float(field.target_dose_l.sum()) if drone.tank_l is None else drone.tank_l
+        mass_kg = float(drone.empty_mass_kg) + drone.liquid_density_kg_l * cap  # type: ignore[arg-type]
     speeds = np.linspace(0.0, drone.speed_mps, 4001)
     # the grid's maximum is below the true one by less than a step's curvature: add 1 %
-    return float(drone.power_w(speeds, heaviest).max()) * 1.01
+    return float(drone.power_w(speeds, mass_kg).max()) * 1.01
 
 
-# ------------------------------------------------------------------ interpolants in the mass
 @dataclass(frozen=True)
 class MassGrid:
     """Chebyshev interpolation in mass on ``chunks`` intervals of ``width_kg`` from ``lo_kg``.

@@ -11,7 +11,8 @@ scorer's ``mission_time_s``. This keeps the state the scorer's rules need, and n
   :func:`agri_gym.motion.rest_to_rest_time_s`, the motion module's own formula;
 * the paper model: distance / speed, the scorer's legs;
 * tank and battery: the dose and flight time of the current sortie, and which targets still
-  fit (:meth:`FlightState.fits`);
+  fit (:meth:`FlightState.fits`): the tank, ``battery_s`` and, with ``battery_wh``, the energy
+  of the open sortie flown on to the target and home, priced by the scorer's own formula;
 * energy (``track_energy``, a drone with a power model): the energy of the closed sorties and
   of the open one as if it landed now (:func:`agri_gym.energy.tour_energy_j`, the scorer's own
   function, on the open sortie's cells: its mass depends on every dose it sprays, so the open
@@ -28,6 +29,7 @@ import numpy as np
 
 from agri_gym import energy, motion
 from agri_gym.costs import out_and_back_times_s
+from agri_gym.energy_costs import battery_j, least_power_w, most_power_w, sorties_energy_j
 from agri_gym.field import Field
 from agri_gym.sorties import LIMIT_RTOL
 
@@ -39,13 +41,20 @@ class FlightState:
 
     def __init__(self, field: Field, *, track_energy: bool = False) -> None:
         self.field = field
-        self.track_energy = track_energy and field.drone.has_energy_model
         drone = field.drone
+        # a battery in Wh needs the open sortie's cells for the mask (a battery_wh implies a
+        # power model: DroneSpec refuses one without)
+        self.track_energy = (track_energy or drone.battery_wh is not None) and (
+            drone.has_energy_model
+        )
         self.paper = drone.motion == "paper"
         self.v = drone.speed_mps
         self.limited = drone.limited
         self.tank = math.inf if drone.tank_l is None else drone.tank_l * (1 + LIMIT_RTOL)
         self.battery = math.inf if drone.battery_s is None else drone.battery_s * (1 + LIMIT_RTOL)
+        self.battery_j = battery_j(drone) if self.track_energy else math.inf
+        self.least_w = least_power_w(field) if math.isfinite(self.battery_j) else 0.0
+        self._home_m: np.ndarray | None = None
         self.dose = field.target_dose_l
         pos = field.target_position
         self.start_pos = int(pos[field.start])
@@ -247,16 +256,34 @@ class FlightState:
         """Which candidate targets (positions) fit the tank and leave battery to get home.
 
         ``legs_s`` is distance / speed from the current cell to each candidate. Under the
-        paper model the check is exact; under stop-and-turn it flies the leg there and the leg
-        home each rest to rest (no merging with the open run), which never underestimates
+        paper model the time check is exact; under stop-and-turn it flies the leg there and the
+        leg home each rest to rest (no merging with the open run), which never underestimates
         under the trapezoid profile (its run time is subadditive), so an offered target fits.
+
+        With ``battery_wh`` a target fits only if the open sortie flown on to it and home is
+        within the battery (:func:`agri_gym.energy_costs.battery_j`), its energy the scorer's
+        own (:func:`agri_gym.energy_costs.sorties_energy_j`: the sortie takes off with the
+        target's dose added). Only the targets two bounds cannot decide are priced so; with
+        ``E(D)`` the energy of the sortie so far taking off with ``D`` litres and stopping where
+        it is, ``r`` the open run's length (0 under the paper model), ``t`` the time bound
+        above, ``P+`` the most power at the new take-off mass and ``P-`` the least power ever
+        (:func:`agri_gym.energy_costs.most_power_w`, :func:`~agri_gym.energy_costs.least_power_w`,
+        power grows with mass and every stretch flies at or below that mass):
+
+        * fits: ``E(D + d_max) - P- rt(r) + P+ (rt(r) + out + home) <= battery``. Everything
+          before the open run costs at most ``E(D + d_max)`` less the open run's share (at least
+          ``P- rt(r)``); the open run, the leg there and home fly at most ``rt(r) + out +
+          home`` seconds (rest-to-rest run time is subadditive) at most ``P+`` each;
+        * over: ``E(D) - P+(D) rt(r) + P- (r + d_out + d_home) / V > battery``: the part before
+          the open run costs at least that (the mass only grows with the dose) and the rest is
+          at least that far at no more than ``V``.
         """
         ok = self.sortie_dose + self.dose[candidates] <= self.tank
-        if math.isinf(self.battery):
+        if math.isinf(self.battery) and math.isinf(self.battery_j):
             return np.asarray(ok)
         used = self.time_s - self.sortie_start_s
         if self.paper:
-            out_s = legs_s
+            out_s = np.asarray(legs_s, dtype=float)
         else:
             drone = self.field.drone
             # each leg flown rest to rest (straight legs here, detours looked up below)
@@ -273,4 +300,60 @@ class FlightState:
                 out_s[k] = motion.tour_time_s(
                     self.field, [int(targets[current]), int(targets[candidates[k]])]
                 )
-        return np.asarray(ok & (used + out_s + self.home_s[candidates] <= self.battery))
+        ok = np.asarray(ok & (used + out_s + self.home_s[candidates] <= self.battery))
+        if math.isfinite(self.battery_j):
+            ok = self._fits_energy(current, candidates, ok, np.asarray(out_s, dtype=float))
+        return ok
+
+    def _fits_energy(
+        self, current: int, candidates: np.ndarray, ok: np.ndarray, out_s: np.ndarray
+    ) -> np.ndarray:
+        """``ok`` less the candidates whose sortie on to them and home is over ``battery_wh``."""
+        if not ok.any():
+            return ok
+        drone = self.field.drone
+        run_s = self._rt(self.run_m) if not self.paper and self.run_m > 0 else 0.0
+        rho, empty = drone.liquid_density_kg_l, float(drone.empty_mass_kg)  # type: ignore[arg-type]
+        dose = self.dose[candidates]
+        d_max = float(dose[ok].max())
+        heavy = self._open_energy_j(d_max) if d_max > 0 else self.open_j
+        most_w = most_power_w(self.field, empty + rho * (self.sortie_dose + d_max))
+        upper = heavy - self.least_w * run_s + most_w * (run_s + out_s + self.home_s[candidates])
+        unsure = ok & (upper > self.battery_j)
+        if not unsure.any():
+            return ok
+        now_w = most_power_w(self.field, empty + rho * self.sortie_dose)
+        out_m = self.field.leg_distances_m(
+            np.full(candidates.size, int(self.field.targets[current]), dtype=np.int64),
+            self.field.targets[candidates],
+        )
+        far_m = self.run_m + out_m + self.home_m[candidates]
+        lower = self.open_j - now_w * run_s + self.least_w * far_m / self.v
+        ok = ok & ~(unsure & (lower > self.battery_j))
+        priced = np.flatnonzero(unsure & ok)
+        if priced.size:
+            targets = self.field.targets
+            body = self.sortie_cells[1:]
+            sorties = [[*body, int(targets[candidates[k]])] for k in priced.tolist()]
+            ok[priced[sorties_energy_j(self.field, sorties) > self.battery_j]] = False
+        return ok
+
+    def _open_energy_j(self, extra_l: float) -> float:
+        """The open sortie's energy so far (stopping where it is) with ``extra_l`` more on board."""
+        cells = np.asarray(self.sortie_cells, dtype=np.int64)
+        if cells.size < 2:
+            return 0.0
+        pos = self.field.target_position
+        dose = float(self.dose[self.start_pos]) + float(self.dose[pos[cells[1:]]].sum()) + extra_l
+        dist = self.field.leg_distances_m(cells[:-1], cells[1:])
+        is_return = np.zeros(cells.size, dtype=bool)
+        return float(energy.tour_energy_j(self.field, cells, dist, is_return, (dose,)).sum())
+
+    @property
+    def home_m(self) -> np.ndarray:
+        """Flight distance of each target's leg home (by position), computed once."""
+        if self._home_m is None:
+            targets = self.field.targets
+            start = np.full(targets.size, self.field.start, dtype=np.int64)
+            self._home_m = np.asarray(self.field.leg_distances_m(targets, start), dtype=float)
+        return self._home_m
