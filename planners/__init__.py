@@ -168,9 +168,11 @@ def make(
     objective = check_objective(params.pop("objective", "time"))
     settings = {**fixed, **params}
     check_settings(name, REGISTRY[base], settings)
-    # a planner that plans the objective itself (exact) gets it; the others are wrapped
+    # a planner that plans the objective itself (exact) gets it; the others are wrapped, and
+    # those that plan their mission for it (``plans_objectives``: ga, qubo) get it too
     native = objective in getattr(REGISTRY[base], "native_objectives", ()) and objective != "time"
-    if native:
+    plans = objective in getattr(REGISTRY[base], "plans_objectives", ()) and objective != "time"
+    if native or plans:
         settings["objective"] = objective
     planner: Planner = with_limits(REGISTRY[base](**settings))
     if objective == "energy" and not native:

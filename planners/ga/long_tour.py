@@ -41,13 +41,22 @@ from planners.ga.operators import distinct_parents
 from planners.search import moves_kernels as _moves_kernels
 from planners.search.legs import leg_costs
 from planners.search.local_search import descend
-from planners.search.tour_costs import MotionCost, make_tour_cost
+from planners.search.tour_costs import LoopEnergyCost, MotionCost, TourCost, make_tour_cost
 
 __all__ = ["GALoops", "run_long"]
 
 # numba dispatchers: their call signatures are invisible to mypy.
 crossover_kernels: Any = _crossover_kernels
 moves_kernels: Any = _moves_kernels
+
+
+def _fitness_name(cost: TourCost, legs: Any) -> str:
+    """What the fitness is, for ``info["fitness"]``."""
+    if isinstance(cost, LoopEnergyCost):
+        return "sortie energy (J, agri_gym.energy_costs.sorties_energy_j)"
+    if isinstance(cost, MotionCost):
+        return "motion.tour_time_s (stop-and-turn)"
+    return f"leg-sum ({cost.unit}, {'dense' if legs.dense.shape[0] else 'sparse'})"
 
 
 class _Best:
@@ -67,11 +76,14 @@ def run_long(
     deadline: float | None,
     select: Callable[[np.ndarray, np.ndarray, int], tuple[np.ndarray, np.ndarray]],
     closed: bool = False,
+    objective: str = "time",
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Run the long-tour GA; returns the best tour (target positions, start first) and info.
 
     ``closed``: plan a loop that flies back to the start (a sortie): the fitness counts the leg
-    home and the local moves see it (``local_moves(..., closed=True)``).
+    home and the local moves see it (``local_moves(..., closed=True)``). ``objective="energy"``
+    (closed loops only): the fitness is the loop's exact sortie energy
+    (:class:`~planners.search.tour_costs.LoopEnergyCost`), the operators still steer by legs.
     """
     # pygad is the optional ga extra
     import pygad
@@ -85,7 +97,7 @@ def run_long(
     if deadline is not None and dense_estimate_s(field) > DENSE_BUDGET_SHARE * (deadline - t_setup):
         dense_max = 0  # the dense matrix would eat the budget: candidate lists only
     legs = leg_costs(field, params.candidates, dense_max)
-    cost = make_tour_cost(field, legs, closed)
+    cost = make_tour_cost(field, legs, closed, objective)
     n = field.n_targets
     start_pos = int(field.target_position[field.start])
     pop = params.population
@@ -100,11 +112,7 @@ def run_long(
             f"nearest-neighbour on {legs.cand.shape[1]} candidates: 1 plain, "
             f"{seeds.shape[0] - 1} perturbed (second-nearest with p={params.seed_noise})"
         ),
-        "fitness": (
-            "motion.tour_time_s (stop-and-turn)"
-            if isinstance(cost, MotionCost)
-            else f"leg-sum ({cost.unit}, {'dense' if legs.dense.shape[0] else 'sparse'})"
-        ),
+        "fitness": _fitness_name(cost, legs),
         "field_motion": str(field.drone.motion),
         "nn_cost": float(seed_costs[0]),
         "seed_best_cost": best.cost,
@@ -267,12 +275,14 @@ class GALoops:
 
     Each sector is evolved as a loop home (:func:`run_long` with ``closed=True``) with the
     planner's own settings, seeded from ``seed`` and the loop's index; ``records`` keeps each
-    loop's size, generations and cost.
+    loop's size, generations, cost and fitness. ``objective="energy"``: each loop's fitness is
+    its exact energy as one sortie (:class:`~planners.search.tour_costs.LoopEnergyCost`).
     """
 
-    def __init__(self, params: Any, seed: int = 0) -> None:
+    def __init__(self, params: Any, seed: int = 0, objective: str = "time") -> None:
         self.params = params
         self.seed = seed
+        self.objective = objective
         self.records: list[dict[str, Any]] = []
 
     @property
@@ -283,8 +293,14 @@ class GALoops:
     def __call__(self, sub: Field, limit_s: float) -> tuple[int, ...]:
         """The GA's best loop of ``sub`` (start first, the return implied) in ``limit_s``."""
         start_pos = int(sub.target_position[sub.start])
-        if sub.n_targets <= 3:  # every order of a loop of at most 2 targets costs the same
-            return tuple(int(c) for c in sub.targets[np.roll(np.arange(sub.n_targets), -start_pos)])
+        if sub.n_targets <= 3:
+            loop = np.roll(np.arange(sub.n_targets), -start_pos)
+            if self.objective == "energy" and sub.n_targets == 3:
+                # the payload makes the two directions differ: the cheaper one
+                both = np.stack([loop, np.concatenate([loop[:1], loop[:0:-1]])])
+                loop = both[int(np.argmin(LoopEnergyCost(sub)(both)))]
+            # for time every order of a loop of at most 2 targets costs the same
+            return tuple(int(c) for c in sub.targets[loop])
         t0 = time.perf_counter()
         seq = np.random.SeedSequence([self.seed, len(self.records)])
         best, info = run_long(
@@ -295,12 +311,14 @@ class GALoops:
             t0 + limit_s,
             distinct_parents,
             closed=True,
+            objective=self.objective,
         )
         self.records.append(
             {
                 "targets": int(sub.n_targets),
                 "generations_run": int(info["generations_run"]),
                 "loop_cost": float(info.get("polished_cost", info["ga_cost"])),
+                "fitness": info["fitness"],
                 "time_s": time.perf_counter() - t0,
             }
         )

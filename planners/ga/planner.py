@@ -60,7 +60,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -68,6 +68,7 @@ import numpy as np
 from agri_gym.checks import check_choice, check_int, check_seed, check_time_limit, describe
 from agri_gym.costs import tour_time_s, travel_time_matrix
 from agri_gym.field import Field
+from agri_gym.tour import score_tour
 from planners.base import (
     DENSE_BUDGET_SHARE,
     OutOfTime,
@@ -89,6 +90,7 @@ from planners.ga.operators import (
     pmx_crossover,
 )
 from planners.missions.route_first import route_first_split_second
+from planners.missions.splitting import check_objective
 from planners.missions.sweep import SWEEP_MIN_TARGETS, plan_mission_by_sweep
 from planners.search.legs import leg_costs
 
@@ -172,6 +174,12 @@ class GAPlanner:
         seed_noise: ``gx``: probability of the second-nearest step in the seeding tours.
         polish: ``gx``: 2-opt / or-opt to convergence after the GA (a labelled variant).
         dense_max_targets: ``gx``: largest field that gets the dense travel-time matrix.
+        objective: ``"time"`` (the default) or ``"energy"`` (``planners.make("ga",
+            objective="energy")`` sets it, and re-splits and polishes after): a mission of
+            sorties is then the sweep on every field above 3 targets under either motion model,
+            each sector's loop evolved with its exact sortie energy as the fitness
+            (:class:`~planners.search.tour_costs.LoopEnergyCost`) and the sweep's ``K`` picked
+            by energy; ``info["fitness"]`` says which fitness ran.
     """
 
     population: int | None = None
@@ -188,12 +196,16 @@ class GAPlanner:
     seed_noise: float = 0.1
     polish: bool = False
     dense_max_targets: int = 2500
+    objective: str = "time"
     name: str = field(default="ga", init=False)
     #: Missions: the sweep with closed GA loops (``gx``, paper motion), split otherwise.
     handles_limits: ClassVar[bool] = True
+    #: Objectives it plans its mission for (``planners.make`` passes ``objective`` on).
+    plans_objectives: ClassVar[tuple[str, ...]] = ("time", "energy")
 
     def __post_init__(self) -> None:
         check_choice(self.operators, "operators", OPERATORS)
+        check_objective(self.objective)
         pop_default, parents_default = _POPULATION.get(self.operators, _PAPER_POPULATION)
         given_pop = pop_default if self.population is None else self.population
         given_parents = parents_default if self.parents is None else self.parents
@@ -287,6 +299,7 @@ class GAPlanner:
         seed = check_seed(seed)
         limit = check_time_limit(time_limit_s, None)
         if field.drone.limited:
+            check_objective(self.objective, field)
             return self._plan_mission(field, seed, limit)
         watch = Stopwatch()
         if self.operators == "gx" and field.n_targets > 3:
@@ -468,23 +481,35 @@ class GAPlanner:
         in the budget (``limit``, or :func:`planners.base.default_budget_s` without one).
         Otherwise route first, split second
         (:func:`planners.missions.route_first.route_first_split_second`).
+        ``objective="energy"``: :meth:`_plan_energy_mission`.
         """
+        if self.objective == "energy" and self.operators == "gx" and field.n_targets > 3:
+            return self._plan_energy_mission(field, seed, limit)
+
+        return self._plan_mission_for(field, seed, limit, sweep_energy=False)
+
+    def _plan_mission_for(
+        self, field: Field, seed: int | None, limit: float | None, *, sweep_energy: bool
+    ) -> PlanResult:
+        """The sweep (``sweep_energy``: its loops evolved for energy) or the open path split."""
+        time_self = replace(self, objective="time")
 
         def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
-            return GAPlanner.plan(self, fld, **kwargs)
+            return GAPlanner.plan(time_self, fld, **kwargs)
 
-        sweeps = (
-            self.operators == "gx"
-            and field.drone.motion == "paper"
-            and field.n_targets > SWEEP_MIN_TARGETS
+        energy = sweep_energy
+        sweeps = self.operators == "gx" and (
+            (field.drone.motion == "paper" and field.n_targets > SWEEP_MIN_TARGETS) or energy
         )
         if not sweeps:
-            return route_first_split_second(plan_open, field, seed=seed, time_limit_s=limit)
+            result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=limit)
+            fitness = "flight time of the open path (split after)"
+            return replace(result, info={**result.info, "fitness": fitness})
         watch = Stopwatch()
         budget = limit if limit is not None else default_budget_s(field.n_targets)
-        return plan_mission_by_sweep(
+        result = plan_mission_by_sweep(
             field,
-            GALoops(self, 0 if seed is None else seed),
+            GALoops(self, 0 if seed is None else seed, objective="energy" if energy else "time"),
             plan_open,
             name=self.name,
             seed=seed,
@@ -492,7 +517,47 @@ class GAPlanner:
             watch=watch,
             loop_kind="the long-tour GA, closed",
             params={**self.params, "time_limit_s": budget, "seed": seed},
+            objective="energy" if energy else "time",
         )
+        loops = "sortie energy (J)" if energy else "flight time of each loop"
+        swept = result.info.get("method") != "open path, split"
+        fitness = f"sweep loops: {loops}" if swept else "flight time of the open path (split after)"
+        return replace(result, info={**result.info, "fitness": fitness})
+
+    def _plan_energy_mission(
+        self, field: Field, seed: int | None, limit: float | None
+    ) -> PlanResult:
+        """The mission of least energy of two: the GA's time mission and its energy sweep.
+
+        The time mission (the planner with ``objective="time"``, half the budget) and the sweep
+        whose loops are evolved for their exact sortie energy (the rest); the one the scorer
+        prices lower in energy is kept (valid first), so it never uses more energy than the time
+        mission the same budget would give. ``info["fitness"]`` names the one kept and
+        ``info["energy_candidates"]`` the two energies (Wh).
+        """
+        t0 = time.perf_counter()
+        first = None if limit is None else 0.5 * limit
+        timed = replace(self, objective="time")._plan_mission(field, seed, first)
+        left = None if limit is None else max(0.05, limit - (time.perf_counter() - t0))
+        energy = self._plan_mission_for(field, seed, left, sweep_energy=True)
+        picks: list[tuple[bool, float, PlanResult]] = []
+        for result in (timed, energy):
+            score = score_tour(field, result.tour) if result.tour else None
+            valid = score is not None and score.valid
+            wh = float(score.energy_wh) if valid and score and score.energy_wh else math.inf
+            picks.append((valid, wh, result))
+        best = min(picks, key=lambda p: (not p[0], p[1]))[2]
+        info = {
+            **best.info,
+            "energy_candidates": {
+                f"time mission ({timed.info.get('fitness')})": picks[0][1],
+                f"energy sweep ({energy.info.get('fitness')})": picks[1][1],
+            },
+            "fitness": best.info.get("fitness"),
+            "kept": "time mission" if best is timed else "energy sweep",
+        }
+        solver = timed.solver_time_s + energy.solver_time_s
+        return PlanResult(best.tour, time.perf_counter() - t0, solver, self.name, info)
 
     def _plan_without_matrix(
         self, field: Field, seed: int | None, limit: float, watch: Stopwatch

@@ -20,7 +20,9 @@ Here, for ``K`` sorties:
    :func:`planners.split` (exact under tank, battery and motion model), which may move a cut.
 
 ``K`` is the fewest sorties the tank and battery allow, then one more while the budget lasts;
-the best valid mission is kept.
+the best valid mission is kept: by mission time, or with ``objective="energy"`` by the scorer's
+``energy_wh`` (the loops' own fitness is the loop planner's; the split stays the time split,
+cheap, and :class:`planners.missions.EnergyObjective` re-splits for energy after).
 """
 
 from __future__ import annotations
@@ -102,12 +104,13 @@ def sector_field(field: Field, positions: np.ndarray) -> Field:
 
 
 def sweep_mission(
-    field: Field, plan_loop: LoopPlanner, *, deadline: float
+    field: Field, plan_loop: LoopPlanner, *, deadline: float, objective: str = "time"
 ) -> tuple[tuple[int, ...], dict[str, Any]]:
     """The best mission of the sweep for ``K`` = the fewest sorties, then more while time lasts.
 
-    ``deadline`` is a ``time.perf_counter()`` value for the whole call. Returns the flat tour
-    (empty if nothing valid came out) and ``info``.
+    ``deadline`` is a ``time.perf_counter()`` value for the whole call; ``objective``
+    (``"time"`` or ``"energy"``) what picks the best ``K``. Returns the flat tour (empty if
+    nothing valid came out) and ``info``.
     """
     fewest = fewest_sorties(field)
     tried: list[dict[str, Any]] = []
@@ -142,14 +145,18 @@ def sweep_mission(
             split_sorties=score.sorties,
             time_s=time.perf_counter() - t0,
         )
+        if score.energy_wh is not None:
+            entry["energy_wh"] = score.energy_wh
         tried.append(entry)
-        if score.valid and (best is None or score.mission_time_s < best[0]):
-            best = (score.mission_time_s, tour)
-    info: dict[str, Any] = {"sweep": tried}
+        key = score.energy_wh if objective == "energy" else score.mission_time_s
+        if score.valid and key is not None and (best is None or key < best[0]):
+            best = (key, tour)
+    info: dict[str, Any] = {"sweep": tried, "sweep_objective": objective}
     if best is None:
         info["feasible"] = False
         return (), info
-    info.update(feasible=True, mission_time_s=best[0])
+    info.update(feasible=True)
+    info["energy_wh" if objective == "energy" else "mission_time_s"] = best[0]
     return best[1], info
 
 
@@ -180,6 +187,7 @@ def plan_by_sweep(
     watch: Stopwatch,
     info: dict[str, Any],
     polish: str | None = None,
+    objective: str = "time",
 ) -> PlanResult:
     """A planner's mission by :func:`sweep_mission`, its own open path split if that fails.
 
@@ -191,7 +199,8 @@ def plan_by_sweep(
     ``polish="local-search"`` (the labelled classical variant): the sweep ends at
     :data:`POLISH_SWEEP_SHARE` of the budget and
     :func:`~planners.missions.sortie_search.improve_mission` has the rest to 95%; ``info["polish"]``
-    reports its gain. Its time is not solver time.
+    reports its gain. Its time is not solver time. ``objective``: what picks the sweep's ``K``
+    (:func:`sweep_mission`).
     """
     if polish not in POLISHES:
         raise ValueError(f"polish must be one of {POLISHES}, got {polish!r}")
@@ -199,7 +208,7 @@ def plan_by_sweep(
     share = POLISH_SWEEP_SHARE if searches else 0.95
     with watch.solver():
         tour, sweep_info = sweep_mission(
-            field, plan_loop, deadline=watch.started + share * budget_s
+            field, plan_loop, deadline=watch.started + share * budget_s, objective=objective
         )
     sweep_info.update(info, loop_subproblems=plan_loop.records)
     if tour and searches:
@@ -227,13 +236,15 @@ def plan_mission_by_sweep(
     params: dict[str, Any],
     polish: str | None = None,
     swath_solver: str | None = None,
+    objective: str = "time",
 ) -> PlanResult:
     """The one mission set-up of the planners that sweep (``qubo``, ``sa``, ``ga``).
 
     Under stop-and-turn with a ``swath_solver``: the planner's swath tour, then the split
     (:func:`~planners.missions.route_first.swath_tour_then_split`). Otherwise
     :func:`plan_by_sweep` with ``loops`` (each sector a loop by ``loop_kind``, which names it
-    in ``info``), its ``info`` saying the method, the limits and ``params``.
+    in ``info``), its ``info`` saying the method, the limits and ``params``; ``objective``
+    picks the sweep's best ``K`` (:func:`sweep_mission`).
     """
     if swath_solver is not None and field.drone.motion == "stop-and-turn":
         return swath_tour_then_split(
@@ -255,4 +266,5 @@ def plan_mission_by_sweep(
         watch=watch,
         info=info,
         polish=polish,
+        objective=objective,
     )

@@ -1,7 +1,9 @@
 """Costs of many tours at once: the fitness and acceptance test of the searches.
 
 The sum of leg costs under the paper's model (exact on the dense matrix, or on the candidate
-lists and geometry above it), the exact :func:`agri_gym.costs.tour_time_s` under stop-and-turn.
+lists and geometry above it), the exact :func:`agri_gym.costs.tour_time_s` under stop-and-turn,
+or (``objective="energy"``, loops home) the exact sortie energy
+(:func:`agri_gym.energy_costs.sorties_energy_j`) under either model.
 """
 
 from __future__ import annotations
@@ -11,11 +13,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from agri_gym.costs import tour_time_s
+from agri_gym.energy_costs import sorties_energy_j
 from agri_gym.field import Field
 from planners.search import moves_kernels as _moves_kernels
 from planners.search.legs import LegCosts
 
-__all__ = ["LegSumCost", "MotionCost", "TourCost", "make_tour_cost"]
+__all__ = ["LegSumCost", "LoopEnergyCost", "MotionCost", "TourCost", "make_tour_cost"]
 
 # numba dispatchers: their call signatures are invisible to mypy.
 moves_kernels: Any = _moves_kernels
@@ -78,16 +81,48 @@ class MotionCost:
         return np.array([tour_time_s(self.field, targets[row]) for row in rows])
 
 
-def make_tour_cost(field: Field, legs: LegCosts, closed: bool = False) -> TourCost:
+class LoopEnergyCost:
+    """The exact energy (J) of each loop flown as one sortie (:func:`sorties_energy_j`).
+
+    Each row is a loop from the start back to it; it takes off with the litres of its cells and
+    lands empty, priced as the scorer prices a sortie (both motion models), all rows in one pass.
+    """
+
+    unit = "J"
+
+    def __init__(self, field: Field) -> None:
+        self.field = field
+
+    def __call__(self, tours: np.ndarray) -> np.ndarray:
+        """One sortie energy per row (a row of the start alone costs 0)."""
+        rows = np.asarray(tours, dtype=np.int64)
+        targets = self.field.targets
+        start = self.field.start
+        out = np.zeros(rows.shape[0])
+        sorties = [[int(c) for c in targets[row] if int(c) != start] for row in rows]
+        some = [k for k, s in enumerate(sorties) if s]
+        if some:
+            out[some] = sorties_energy_j(self.field, [sorties[k] for k in some])
+        return out
+
+
+def make_tour_cost(
+    field: Field, legs: LegCosts, closed: bool = False, objective: str = "time"
+) -> TourCost:
     """The GA's fitness for ``field`` (the one place to plug another motion model's cost).
 
     Under stop-and-turn the exact :func:`agri_gym.costs.tour_time_s`; the operators still
     steer by leg costs, the selection and the reported best use this. ``closed`` (a loop home,
-    a sortie) is the paper's model only.
+    a sortie) is the paper's model only for time; ``objective="energy"`` (closed loops only)
+    is :class:`LoopEnergyCost` under either model.
 
     Raises:
-        ValueError: ``closed`` under stop-and-turn.
+        ValueError: ``closed`` under stop-and-turn for time, or ``"energy"`` on an open tour.
     """
+    if objective == "energy":
+        if not closed:
+            raise ValueError("objective='energy' prices loops home (sorties): closed=True")
+        return LoopEnergyCost(field)
     if field.drone.motion == "stop-and-turn":
         if closed:
             raise ValueError("closed loops are planned under the paper's motion model only")
