@@ -38,6 +38,7 @@ from planners.decompose.settings import DecomposeSettings, make_settings
 from planners.decompose.solvers import AmplifySolver, EngineSolver, SubSolver
 from planners.engine import engine_client, warmup
 from planners.missions.sortie_search import warm_kernels
+from planners.missions.splitting import check_objective
 from planners.missions.sweep import plan_mission_by_sweep
 from planners.qubo import sortie_model
 from planners.qubo.direct import AmplifyCloudError, plan_direct
@@ -116,12 +117,20 @@ class QuboPlanner:
             decomposition's open paths; ``"local-search"``: 2-opt and or-opt after them, and
             after the sweep's missions the search over sorties
             (:mod:`planners.missions.sortie_search`, a third of the budget).
+        objective: ``"time"`` (the default) or ``"energy"`` (``planners.make("qubo",
+            objective="energy")`` sets it, and re-splits and polishes after): the native
+            mission model prices its legs in joules at each slot's expected mass
+            (:mod:`planners.qubo.sortie_model`) and ranks its samples by ``energy_wh``; the
+            sweep picks its ``K`` by energy (its loops stay QUBOs of distance); the swath tour
+            of stop-and-turn missions above the model's size is planned as for time.
     """
 
     name = "qubo"
     #: Missions (a finite tank or battery): natively up to
     #: :data:`planners.qubo.sortie_model.MISSION_MAX_TARGETS` targets, route first and split above.
     handles_limits = True
+    #: Objectives it plans its mission for (``planners.make`` passes ``objective`` on).
+    plans_objectives = ("time", "energy")
 
     def __init__(
         self,
@@ -138,7 +147,9 @@ class QuboPlanner:
         fast_path: bool = True,
         decompose: dict[str, Any] | None = None,
         polish: str | None = None,
+        objective: str = "time",
     ) -> None:
+        self.objective = check_objective(objective)
         if not isinstance(backend, str) or backend not in BACKENDS:
             raise ValueError(
                 f"unknown backend {describe(backend)}; use one of {', '.join(BACKENDS)}"
@@ -320,6 +331,7 @@ class QuboPlanner:
                 },
                 polish=self.polish,
                 swath_solver="the engine",
+                objective=self.objective,
             )
         warm_s = warmup("all") if backend == "local" else 0.0
         limit = check_time_budget(time_limit_s, self.time_limit_s)
@@ -327,7 +339,7 @@ class QuboPlanner:
         deadline = time.perf_counter() + 0.95 * budget
         with watch.solver():
             tour, info = sortie_model.solve(
-                field, lambda s: self.client(backend, s, seed), deadline
+                field, lambda s: self.client(backend, s, seed), deadline, self.objective
             )
         info.update(
             method="mission model (sorties as slots, tank as less_equal)",
@@ -338,9 +350,13 @@ class QuboPlanner:
                 else "slack penalised by Amplify for the local engine"
             )
             + "); the battery checked on decoding (not in the model)",
-            objective="mission time: legs + turnarounds ("
-            + ("exact" if field.drone.motion == "paper" else "distance proxy; ranked exactly")
-            + ")",
+            objective=(
+                "mission energy: legs in J at each slot's expected mass (ranked exactly)"
+                if self.objective == "energy"
+                else "mission time: legs + turnarounds ("
+                + ("exact" if field.drone.motion == "paper" else "distance proxy; ranked exactly")
+                + ")"
+            ),
             warmup_s=warm_s,
             params={"backend": backend, "time_limit_s": limit, "seed": seed},
         )

@@ -26,6 +26,16 @@ a sortie over it is invalid, and the mission of the same visiting order split by
 ``K`` is the fewest sorties the tank and the battery allow (the count of
 :func:`agri_gym.bounds.mission_lower_bound_s`) and one more (idle sorties merge away), each
 solved with half the budget; ``P`` is the most targets one tank can hold (and at most ``m``).
+
+``objective="energy"``: the same variables and constraints, every leg priced in joules at the
+mass the drone is expected to carry at its slot (:func:`slot_masses_kg`, the proxy: a sortie is
+expected to take off with ``L`` = the field's dose over ``K`` (at most the tank) and to spray
+the mean dose ``d`` at each slot, so the leg out of slot ``p`` flies ``L - (p + 1) d`` litres
+(never below 0), the out-leg all of ``L``, and every leg home lands empty, exactly), one
+:func:`agri_gym.energy_costs.travel_energy_matrix` per slot mass; no turnaround term (the
+station costs no energy). The time models are solved too; every decoded
+sample of all four (and its visiting order split for energy by :func:`planners.split`) is
+scored exactly by :func:`agri_gym.score_tour` and the least ``energy_wh`` kept.
 """
 
 from __future__ import annotations
@@ -40,12 +50,20 @@ import numpy as np
 
 from agri_gym.bounds import fewest_sorties
 from agri_gym.costs import travel_time_matrix
+from agri_gym.energy_costs import travel_energy_matrix
 from agri_gym.field import Field
 from agri_gym.sorties import LIMIT_RTOL
 from agri_gym.tour import score_tour
-from planners.missions.splitting import split
+from planners.missions.splitting import check_objective, split
 
-__all__ = ["DOSE_UNITS", "MISSION_MAX_TARGETS", "MissionModel", "build_mission_model", "solve"]
+__all__ = [
+    "DOSE_UNITS",
+    "MISSION_MAX_TARGETS",
+    "MissionModel",
+    "build_mission_model",
+    "slot_masses_kg",
+    "solve",
+]
 
 #: Integer dose units per smallest dose in the tank constraints (rounding loses < 1% per cell).
 DOSE_UNITS = 100
@@ -103,39 +121,78 @@ def _slots(field: Field, sorties: int, m: int) -> int:
     return max(1, min(m, fits))
 
 
-def build_mission_model(field: Field, sorties: int, slots: int) -> MissionModel:
-    """The Amplify model of ``field``'s mission with ``sorties`` sorties of ``slots`` slots."""
+def slot_masses_kg(field: Field, sorties: int, slots: int) -> np.ndarray:
+    """The energy model's mass proxy: ``[out-leg, leg out of slot 0, .., slot P - 2]`` (kg).
+
+    A sortie is expected to take off with ``L`` = the field's dose over ``sorties`` (at most the
+    tank) and to spray the mean dose at each slot (the module docstring).
+    """
+    drone = field.drone
+    if drone.empty_mass_kg is None:
+        raise ValueError("the energy model needs a drone with empty_mass_kg (a power model)")
+    dose = field.target_dose_l
+    load = float(dose.sum()) / sorties
+    if drone.tank_l is not None:
+        load = min(load, drone.tank_l)
+    left = np.maximum(load - float(dose.mean()) * np.arange(slots), 0.0)
+    return np.asarray(drone.empty_mass_kg + drone.liquid_density_kg_l * left, dtype=float)
+
+
+def build_mission_model(
+    field: Field, sorties: int, slots: int, objective: str = "time"
+) -> MissionModel:
+    """The Amplify model of ``field``'s mission with ``sorties`` sorties of ``slots`` slots.
+
+    ``objective``: ``"time"`` (seconds, turnarounds included) or ``"energy"`` (joules at the
+    slots' masses, :func:`slot_masses_kg`; no turnaround term).
+    """
     import amplify
 
+    check_objective(objective, field)
     if sorties < 1 or slots < 1:
         raise ValueError(f"sorties and slots must be >= 1, got {sorties}, {slots}")
-    times = travel_time_matrix(field)
+    energy = objective == "energy"
     start = int(field.target_position[field.start])
     others = tuple(k for k in range(field.n_targets) if k != start)
     m = len(others)
     n_slots = sorties * slots
     if n_slots < m:
         raise ValueError(f"{sorties} sorties of {slots} slots cannot hold {m} targets")
-    turnaround = field.drone.turnaround_s
-    big = 2.0 * float(times.max()) + turnaround
     idx = np.asarray(others, dtype=np.int64)
-    leg = np.zeros((n_slots, n_slots))
-    leg[:m, :m] = times[np.ix_(idx, idx)]
-    leg[:m, m:] = times[idx, start][:, None]
-    leg[m:, :m] = big
+    if energy:
+        masses = slot_masses_kg(field, sorties, slots)
+        per_slot = [travel_energy_matrix(field, float(mass)) for mass in masses]
+        empty = travel_energy_matrix(field, float(field.drone.empty_mass_kg))  # type: ignore[arg-type]
+        turnaround = 0.0
+        out_of, home_of = per_slot[0], empty
+        legs_of = per_slot[1:]
+        big = 2.0 * float(max(mat.max() for mat in per_slot))
+    else:
+        times = travel_time_matrix(field)
+        turnaround = field.drone.turnaround_s
+        out_of, home_of = times, times
+        legs_of = [times] * max(slots - 1, 1)
+        big = 2.0 * float(times.max()) + turnaround
+    legs = []
+    for mat in legs_of:
+        leg = np.zeros((n_slots, n_slots))
+        leg[:m, :m] = mat[np.ix_(idx, idx)]
+        leg[:m, m:] = home_of[idx, start][:, None]
+        leg[m:, :m] = big
+        legs.append(leg)
     out = np.zeros(n_slots)
-    out[:m] = times[start, idx]
+    out[:m] = out_of[start, idx]
     home = np.zeros(n_slots)
-    home[:m] = times[idx, start]
+    home[:m] = home_of[idx, start]
     flies = np.arange(n_slots) < m
     gen = amplify.VariableGenerator()
     y = gen.array("Binary", shape=(sorties, slots, n_slots))
-    objective: Any = -turnaround
+    total: Any = -turnaround
     for k in range(sorties):
         first = out + np.where(flies, turnaround, big if k == 0 else 0.0)
-        objective += (y[k, 0] * first).sum() + (y[k, slots - 1] * home).sum()
+        total += (y[k, 0] * first).sum() + (y[k, slots - 1] * home).sum()
         for p in range(slots - 1):
-            objective += amplify.einsum("i,ij,j->", y[k, p], leg, y[k, p + 1])
+            total += amplify.einsum("i,ij,j->", y[k, p], legs[p], y[k, p + 1])
     flat = y.reshape(n_slots, n_slots)
     constraints = big * (amplify.one_hot(flat, axis=1) + amplify.one_hot(flat, axis=0))
     drone = field.drone
@@ -155,15 +212,22 @@ def build_mission_model(field: Field, sorties: int, slots: int) -> MissionModel:
             constraints += weight * amplify.less_equal(
                 load, right, label=f"tank sortie {k + 1}", penalty_formulation="IntegerVariable"
             )
-    return MissionModel(amplify.Model(objective, constraints), y, others, sorties, slots)
+    return MissionModel(amplify.Model(total, constraints), y, others, sorties, slots)
 
 
-def solve(field: Field, client_for: Any, deadline: float) -> tuple[tuple[int, ...], dict[str, Any]]:
+def solve(
+    field: Field, client_for: Any, deadline: float, objective: str = "time"
+) -> tuple[tuple[int, ...], dict[str, Any]]:
     """The best valid mission the model's samples give, and what happened (``info``).
 
     ``client_for(limit_s)`` makes the Amplify client with that search time. ``deadline`` is a
-    ``time.perf_counter()`` value for the whole call.
+    ``time.perf_counter()`` value for the whole call. ``objective``: the model's legs and what
+    ranks the scored samples (``mission_time_s`` or ``energy_wh``); with ``"energy"`` the time
+    models are solved too (half the budget) and their samples ranked by energy with the
+    others.
     """
+    check_objective(objective, field)
+    energy = objective == "energy"
     # amplify is the optional qubo extra
     import amplify
 
@@ -172,20 +236,25 @@ def solve(field: Field, client_for: Any, deadline: float) -> tuple[tuple[int, ..
     tried: list[dict[str, Any]] = []
     best: tuple[float, tuple[int, ...], str] | None = None
     counts = [k for k in (fewest, fewest + 1) if k <= m] or [1]
-    for i, sorties in enumerate(counts):
+    models = [(k, objective) for k in counts]
+    if energy:
+        # the time models' samples too, ranked by energy: the energy proxy's masses can miss
+        models += [(k, "time") for k in counts]
+    for i, (sorties, model_objective) in enumerate(models):
         slots = _slots(field, sorties, m)
         if sorties * slots < m:
             slots = math.ceil(m / sorties)
         t0 = time.perf_counter()
-        mm = build_mission_model(field, sorties, slots)
+        mm = build_mission_model(field, sorties, slots, model_objective)
         left = deadline - time.perf_counter()
-        share = left / (len(counts) - i)
+        share = left / (len(models) - i)
         # Amplify's conversion and the decoding around the search (measured ~0.05 s at 16)
         limit = max(0.02, share - 0.05 - (time.perf_counter() - t0))
         result = amplify.solve(mm.model, client_for(limit), filter_solution=False)
         feasible = [sol for sol in result.solutions if sol.feasible]
         entry: dict[str, Any] = {
             "sorties": sorties,
+            "objective": model_objective,
             "slots": slots,
             "num_variables": mm.num_variables,
             "intermediate_variables": len(result.intermediate.model.objective.variables),
@@ -204,19 +273,28 @@ def solve(field: Field, client_for: Any, deadline: float) -> tuple[tuple[int, ..
                 candidates = []
             # an order no split can fly (its first target can't join the start's dose) has none
             with contextlib.suppress(ValueError):
-                candidates.append((split(field, order), "split of the QUBO's order"))
+                cut = split(field, order, objective=objective)
+                candidates.append((cut, "split of the QUBO's order"))
             for cand, how in candidates:
                 cand_score = score_tour(field, cand)
-                if cand_score.valid and (best is None or cand_score.mission_time_s < best[0]):
-                    best = (cand_score.mission_time_s, cand, how)
+                key = _key(cand_score, energy)
+                if cand_score.valid and (best is None or key < best[0]):
+                    best = (key, cand, how)
             if score.valid:
-                entry["best_native_s"] = min(
-                    entry.get("best_native_s", math.inf), score.mission_time_s
-                )
+                name = "best_native_wh" if energy else "best_native_s"
+                entry[name] = min(entry.get(name, math.inf), _key(score, energy))
         tried.append(entry)
-    info: dict[str, Any] = {"mission_models": tried}
+    info: dict[str, Any] = {"mission_models": tried, "mission_objective": objective}
     if best is None:
         info["feasible"] = False
         return (), info
-    info.update(feasible=True, mission_time_s=best[0], mission_from=best[2])
+    info.update(feasible=True, mission_from=best[2])
+    info["energy_wh" if energy else "mission_time_s"] = best[0]
     return best[1], info
+
+
+def _key(score: Any, energy: bool) -> float:
+    """What ranks a scored mission: its ``energy_wh`` or its ``mission_time_s``."""
+    if energy:
+        return math.inf if score.energy_wh is None else float(score.energy_wh)
+    return float(score.mission_time_s)
