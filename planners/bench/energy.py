@@ -189,13 +189,23 @@ def energy_row(
 
 
 def _energy_path(info: Mapping[str, Any]) -> str:
-    """What the energy objective ran: the exact solver's path, or the wrapper's re-split."""
+    """What the energy objective ran: the exact solver's path, or the planner's and the wrapper's.
+
+    The planner's own mission names its energy model where it has one (ga's energy sweep, qubo's
+    energy sortie model or sweep); the wrapper's re-split follows.
+    """
     if "energy_path" in info:
         return str(info["energy_path"])
+    own = ""
+    if "kept" in info:
+        own = f"ga kept its {info['kept']}; "
+    elif info.get("mission_objective") == "energy" or info.get("sweep_objective") == "energy":
+        own = "energy model; "
     polish = info.get("energy_polish")
     if isinstance(polish, dict):
-        return f"wrapper: re-split {polish.get('resplit')}, {polish.get('reversals')} reversals"
-    return "wrapper"
+        resplit = f"re-split {polish.get('resplit')}, {polish.get('reversals')} reversals"
+        return f"{own}wrapper: {resplit}"
+    return f"{own}wrapper"
 
 
 def _save(out: Path, rows: list[dict[str, Any]]) -> None:
