@@ -11,6 +11,7 @@ import planners
 from agri_gym import DroneSpec, Field, score_tour
 from agri_gym.energy_costs import sorties_energy_j
 from planners.ga import GAPlanner
+from planners.ga.planner import ENERGY_SWEEP_TURNS_MAX_TARGETS
 from planners.search.legs import leg_costs
 from planners.search.tour_costs import LoopEnergyCost, make_tour_cost
 
@@ -83,3 +84,12 @@ def test_bad_objective() -> None:
     field = _field("paper", 5, 8, 150.0, 20.0)
     with pytest.raises(ValueError, match="closed"):
         make_tour_cost(field, leg_costs(field, 4, 100), closed=False, objective="energy")
+
+
+def test_no_energy_sweep_on_large_stop_and_turn_fields_under_a_limit() -> None:
+    field = _field("stop-and-turn", 9, 9, 150.0, 20.0)
+    assert field.n_targets > ENERGY_SWEEP_TURNS_MAX_TARGETS
+    result = GAPlanner(generations=5, objective="energy").plan(field, seed=0, time_limit_s=2.0)
+    assert score_tour(field, result.tour).valid
+    assert "no energy sweep" in result.info["fitness"]
+    assert "energy_candidates" not in result.info

@@ -176,10 +176,12 @@ class GAPlanner:
         dense_max_targets: ``gx``: largest field that gets the dense travel-time matrix.
         objective: ``"time"`` (the default) or ``"energy"`` (``planners.make("ga",
             objective="energy")`` sets it, and re-splits and polishes after): a mission of
-            sorties is then the sweep on every field above 3 targets under either motion model,
-            each sector's loop evolved with its exact sortie energy as the fitness
-            (:class:`~planners.search.tour_costs.LoopEnergyCost`) and the sweep's ``K`` picked
-            by energy; ``info["fitness"]`` says which fitness ran.
+            sorties is then also planned by the sweep, each sector's loop evolved with its exact
+            sortie energy as the fitness (:class:`~planners.search.tour_costs.LoopEnergyCost`)
+            and the sweep's ``K`` picked by energy, beside the time mission, the lower in energy
+            kept (the paper's model above 3 targets; stop-and-turn up to
+            :data:`ENERGY_SWEEP_TURNS_MAX_TARGETS` targets or untimed); ``info["fitness"]``
+            says which fitness ran.
     """
 
     population: int | None = None
@@ -481,11 +483,20 @@ class GAPlanner:
         in the budget (``limit``, or :func:`planners.base.default_budget_s` without one).
         Otherwise route first, split second
         (:func:`planners.missions.route_first.route_first_split_second`).
-        ``objective="energy"``: :meth:`_plan_energy_mission`.
+        ``objective="energy"``: :meth:`_plan_energy_mission` under the paper's motion model, and
+        under stop-and-turn up to :data:`ENERGY_SWEEP_TURNS_MAX_TARGETS` targets or without a
+        time limit; above, the time mission with the whole budget (``info["fitness"]`` says so).
         """
         if self.objective == "energy" and self.operators == "gx" and field.n_targets > 3:
-            return self._plan_energy_mission(field, seed, limit)
-
+            small = field.n_targets <= ENERGY_SWEEP_TURNS_MAX_TARGETS or limit is None
+            if field.drone.motion == "paper" or small:
+                return self._plan_energy_mission(field, seed, limit)
+            result = self._plan_mission_for(field, seed, limit, sweep_energy=False)
+            why = (
+                f"flight time of the open path (split after): no energy sweep under stop-and-turn "
+                f"above {ENERGY_SWEEP_TURNS_MAX_TARGETS} targets with a time limit"
+            )
+            return replace(result, info={**result.info, "fitness": why})
         return self._plan_mission_for(field, seed, limit, sweep_energy=False)
 
     def _plan_mission_for(
@@ -606,6 +617,13 @@ class GAPlanner:
         tour = tuple(int(c) for c in field.targets[best]) if valid else ()
         return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
 
+
+#: Stop-and-turn fields up to this many targets get the energy sweep beside the time mission
+#: under a time limit (``objective="energy"``). Above, the sectors cut the rows and the halved
+#: budget costs more than the sweep gains: on the energy benchmark's T40 fields (129-1,700
+#: targets, 8 s, scripts/bench_energy.py) the final energy plans were 5-18 % above the time
+#: mission re-split and polished with the whole budget on 7 of 8 fields.
+ENERGY_SWEEP_TURNS_MAX_TARGETS = 64
 
 #: ``info["objective"]``: what the fitness is.
 OBJECTIVE_TURNS = "flight time under stop-and-turn (motion.tour_time_s)"
