@@ -102,3 +102,19 @@ def test_no_energy_check_without_battery_wh() -> None:
     score = score_tour(field, tour)
     assert score.valid, score.problems
     assert score.sorties == 1
+
+
+@pytest.mark.parametrize("motion", MOTIONS)
+def test_uneven_doses_stay_within_the_battery(motion: str) -> None:
+    # per-cell doses, so the bounds' heaviest candidate differs from the others
+    doses = np.random.default_rng(7).uniform(80.0, 300.0, (5, 8))
+    base = Field.from_ascii(ART, cell_width_m=11.0).with_dose(doses)
+    probe = base.with_drone(dataclasses.replace(T40, motion=motion, battery_wh=1e6))
+    one = sorties_energy_j(probe, [[int(c)] for c in probe.targets if c != probe.start])
+    battery = 1.5 * float(one.max()) / 3600.0
+    field = base.with_drone(dataclasses.replace(T40, motion=motion, battery_wh=battery))
+    for seed in range(8):
+        tour = _episode(AgriSprayEnv(field), seed, home_p=0.1 if seed % 2 else 0.0)
+        score = score_tour(field, tour)
+        assert score.valid, (seed, score.problems)
+        assert score.sorties >= 2

@@ -54,6 +54,11 @@ class FlightState:
         self.battery = math.inf if drone.battery_s is None else drone.battery_s * (1 + LIMIT_RTOL)
         self.battery_j = battery_j(drone) if self.track_energy else math.inf
         self.least_w = least_power_w(field) if math.isfinite(self.battery_j) else 0.0
+        self.empty_w = (
+            most_power_w(field, float(drone.empty_mass_kg))  # type: ignore[arg-type]
+            if math.isfinite(self.battery_j)
+            else math.inf
+        )
         self._home_m: np.ndarray | None = None
         self.dose = field.target_dose_l
         pos = field.target_position
@@ -270,10 +275,13 @@ class FlightState:
         (:func:`agri_gym.energy_costs.most_power_w`, :func:`~agri_gym.energy_costs.least_power_w`,
         power grows with mass and every stretch flies at or below that mass):
 
-        * fits: ``E(D + d_max) - P- rt(r) + P+ (rt(r) + out + home) <= battery``. Everything
-          before the open run costs at most ``E(D + d_max)`` less the open run's share (at least
-          ``P- rt(r)``); the open run, the leg there and home fly at most ``rt(r) + out +
-          home`` seconds (rest-to-rest run time is subadditive) at most ``P+`` each;
+        * fits: ``E(D + d_max) - P- rt(r) + P+ rt(r) + P+(d_max) out + P+(0) home <= battery``.
+          Everything before the open run costs at most ``E(D + d_max)`` less the open run's
+          share (at least ``P- rt(r)``); the open run, the leg there and the leg home fly at
+          most ``rt(r)``, ``out`` and ``home`` seconds each (merged into one run, each part is
+          flown no slower than rest to rest under the trapezoid profile), the open run at most
+          at the new take-off mass, the leg there with the target's dose alone on board (the
+          rest is sprayed: ``P+(d_max)``), the leg home empty (``P+(0)``);
         * over: ``E(D) - P+(D) rt(r) + P- (r + d_out + d_home) / V > battery``: the part before
           the open run costs at least that (the mass only grows with the dose) and the rest is
           at least that far at no more than ``V``.
@@ -316,9 +324,18 @@ class FlightState:
         rho, empty = drone.liquid_density_kg_l, float(drone.empty_mass_kg)  # type: ignore[arg-type]
         dose = self.dose[candidates]
         d_max = float(dose[ok].max())
+        # the open run flies at most the new take-off mass, the leg there only the target's
+        # dose (all else is sprayed), the leg home empty
+        run_w = most_power_w(self.field, empty + rho * (self.sortie_dose + d_max))
+        out_w = most_power_w(self.field, empty + rho * d_max)
+        tail = run_w * run_s + out_w * out_s + self.empty_w * self.home_s[candidates]
+        # first without re-pricing the sortie so far: its T seconds cost E(D) >= P- T, and
+        # heavier at most P+ T, so E(D + d_max) <= E(D) P+ / P-
+        crude = self.open_j * run_w / self.least_w - self.least_w * run_s + tail
+        if not (ok & (crude > self.battery_j)).any():
+            return ok
         heavy = self._open_energy_j(d_max) if d_max > 0 else self.open_j
-        most_w = most_power_w(self.field, empty + rho * (self.sortie_dose + d_max))
-        upper = heavy - self.least_w * run_s + most_w * (run_s + out_s + self.home_s[candidates])
+        upper = heavy - self.least_w * run_s + tail
         unsure = ok & (upper > self.battery_j)
         if not unsure.any():
             return ok
