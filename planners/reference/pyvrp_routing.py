@@ -34,7 +34,7 @@ from agri_gym.field import Field
 from agri_gym.sorties import LIMIT_RTOL
 from agri_gym.tour import score_tour
 from planners.base import DENSE_BUDGET_SHARE, PlanResult, Stopwatch, dense_estimate_s
-from planners.missions.splitting import split
+from planners.missions.splitting import SPLIT_S_PER_TARGET, split, split_time_s
 from planners.reference.child import run_in_child
 from planners.reference.common import greedy_order_sparse
 
@@ -145,7 +145,7 @@ class PyVRPPlanner:
             [cost],  # type: ignore[list-item]
             [cost],  # type: ignore[list-item]
         )
-        deadline = watch.started + limit - self.reserve_s
+        deadline = watch.started + limit - self.reserve_s - _repair_room_s(field, limited)
         run_seed = seed or 0
 
         def work(send: Any) -> None:
@@ -220,7 +220,7 @@ class PyVRPPlanner:
         routes = [(vt, [int(order_pos[k]) for k in visits]) for vt, visits in raw_routes]
         tour = self._tour(field, routes, limited)
         if limited:
-            tour, info = self._checked(field, tour, routes, info)
+            tour, info = self._checked(field, tour, routes, info, watch.started + limit)
         return PlanResult(tour, watch.wall_s, watch.solver_s, self.name, info)
 
     def _greedy(
@@ -263,14 +263,30 @@ class PyVRPPlanner:
         tour: tuple[int, ...],
         routes: list[tuple[int, list[int]]],
         info: dict[str, Any],
+        deadline: float,
     ) -> tuple[tuple[int, ...], dict[str, Any]]:
         # the scorer decides validity; choosing between two tours with it is not reporting
         if score_tour(field, tour).valid:
             return tour, info
         order = [c for c in tour if c != field.start]
         try:
-            fixed = split(field, [field.start, *order])
+            # by the budget's end (past it the split falls back to a valid one, split_report)
+            fixed = split(field, [field.start, *order], deadline=deadline)
         except ValueError:
             return (), {**info, "feasible": False}
         info = {**info, "repaired": "split of PyVRP's visiting order (rounding or start dose)"}
         return fixed, {**info, "feasible": score_tour(field, fixed).valid}
+
+
+def _repair_room_s(field: Field, limited: bool) -> float:
+    """Seconds kept from the search for the repair split where ``battery_wh`` may bind.
+
+    PyVRP's shift is ``battery_s`` only, so its routes may be over a battery in Wh; their repair
+    (:func:`planners.split`) then builds the sortie energies (:func:`split_time_s`), which ran
+    past the budget before (PyVRP's time rows of the energy benchmark: 8.9-10.0 s at 8 s on the
+    battery-bound fields). Nothing is kept where the battery cannot bind.
+    """
+    if not limited:
+        return 0.0
+    need = split_time_s(field, "time")
+    return need if need > SPLIT_S_PER_TARGET * field.n_targets * (1 + 1e-9) else 0.0
