@@ -40,32 +40,45 @@ class SlotLegs:
 
 
 def slot_legs(
-    times: np.ndarray, start: int, others: Sequence[int], n_slots: int, idle_then_target_s: float
+    times: np.ndarray,
+    start: int,
+    others: Sequence[int],
+    n_slots: int,
+    idle_then_target_s: float,
+    home_times: np.ndarray | None = None,
 ) -> SlotLegs:
     """The slot model's legs (module docstring) on the travel-time matrix ``times``.
 
     Args:
-        times: seconds between targets (matrix index order).
+        times: seconds between targets (matrix index order); any leg cost of that shape (the
+            sortie model's energy objective gives joules at a mass).
         start: the station's index in ``times``.
         others: the indices of the ``m`` targets besides the start (the target columns).
         n_slots: ``G P`` (at least ``m``).
         idle_then_target_s: the cost of a target after an idle slot (large: a route is a prefix).
+        home_times: the ways home's costs, if not ``times``'s (the energy objective's: empty).
     """
+    home_of = times if home_times is None else home_times
     idx = np.asarray(others, dtype=np.int64)
     m = len(idx)
     leg = np.zeros((n_slots, n_slots))
     leg[:m, :m] = times[np.ix_(idx, idx)]
-    leg[:m, m:] = times[idx, start][:, None]
+    leg[:m, m:] = home_of[idx, start][:, None]
     leg[m:, :m] = idle_then_target_s
     out = np.zeros(n_slots)
     out[:m] = times[start, idx]
     home = np.zeros(n_slots)
-    home[:m] = times[idx, start]
+    home[:m] = home_of[idx, start]
     return SlotLegs(leg, out, home, np.arange(n_slots) < m)
 
 
 def slot_block(
-    legs: SlotLegs, first: np.ndarray, routes: int, slots: int, one_hot_weight: float
+    legs: SlotLegs,
+    first: np.ndarray,
+    routes: int,
+    slots: int,
+    one_hot_weight: float,
+    between: Sequence[np.ndarray] | None = None,
 ) -> tuple[Any, Any, Any]:
     """``(y, objective, one-hot constraints)`` of ``routes`` routes of ``slots`` slots.
 
@@ -76,6 +89,8 @@ def slot_block(
         routes: ``G``.
         slots: ``P``.
         one_hot_weight: the weight of each one-hot constraint (Amplify's penalty scale).
+        between: ``slots - 1`` leg matrices, one per pair of slots ``p, p + 1``, where the legs
+            depend on the slot (the energy objective's masses); ``None``: ``legs.leg`` for all.
     """
     # amplify is the optional qubo extra
     import amplify
@@ -87,7 +102,8 @@ def slot_block(
     for g in range(routes):
         objective += (y[g, 0] * first[g]).sum() + (y[g, slots - 1] * legs.home).sum()
         for p in range(slots - 1):
-            objective += amplify.einsum("i,ij,j->", y[g, p], legs.leg, y[g, p + 1])
+            leg = legs.leg if between is None else between[p]
+            objective += amplify.einsum("i,ij,j->", y[g, p], leg, y[g, p + 1])
     flat = y.reshape(n_slots, n_slots)
     constraints = one_hot_weight * (amplify.one_hot(flat, axis=1) + amplify.one_hot(flat, axis=0))
     return y, objective, constraints
