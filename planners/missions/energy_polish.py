@@ -39,11 +39,6 @@ ENERGY_RESERVE = 0.2
 UNTIMED_POLISH_S = 5.0
 #: The least part of the budget the planner gets, however long the sortie energies take.
 MIN_INNER = 0.3
-#: The re-split's expected time is kept this many times over: a planner may end its share a
-#: little late (PyVRP on the energy benchmark's f4 at 8 s: 6.64 s for a 6.4 s share), and the
-#: estimate is a rate measured on other fields (1.14 s expected, 0.96 s left: skipped, and the
-#: plan used 4.4% more energy than PyVRP's time mission).
-ROOM_MARGIN = 1.5
 #: Seconds one reversal pass over a sortie takes per cell cubed (about 6e-8 on a busy core).
 POLISH_S_PER_CELL3 = 1e-7
 #: Candidate reversals per sortie priced exactly after the proxy's screening.
@@ -214,10 +209,7 @@ class EnergyObjective:
         if limit is not None:
             # the re-split for energy needs its sortie energies built: keep room for it
             room = split_time_s(field) if isinstance(field, Field) else 0.0
-            inner = max(
-                MIN_INNER * limit,
-                min(limit * (1.0 - self.reserve), 0.95 * limit - ROOM_MARGIN * room),
-            )
+            inner = max(MIN_INNER * limit, min(limit * (1.0 - self.reserve), 0.95 * limit - room))
         result = self.planner.plan(field, seed=seed, time_limit_s=inner)
         # the planner's own mission, kept so that the gain of the re-split can be checked
         info: dict[str, Any] = {**result.info, "objective": "energy", "time_tour": result.tour}
