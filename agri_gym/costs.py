@@ -73,6 +73,7 @@ def warm_geometry() -> float:
     tiny = Field.from_ascii("S..#.\n.#...\n...#.")
     targets = np.asarray(tiny.targets)
     travel_time_matrix(tiny)  # the dense walks
+    # the same grid without that matrix cached: its legs take the pairwise and one-leg walks
     fresh = Field.from_ascii("S..#.\n.#...\n...#.")
     fresh.leg_distances_m(targets[:3], targets[-3:])  # the pairwise walks
     fresh.leg_distance_m(int(targets[0]), int(targets[-1]))  # the one-leg walk

@@ -129,6 +129,17 @@ class FleetSetup:
         """Matrix indices (clients) -> target cells."""
         return [int(self.field.targets[self.order_pos[i]]) for i in route]
 
+    def pieces(self, routes: list[list[int]]) -> list[list[int]]:
+        """Each drone's target cells: a drone left idle gets the last of the longest route's.
+
+        Every drone flies, as :func:`agri_gym.score_fleet` expects one tour each.
+        """
+        pieces = [self.cells(r) for r in routes if r]
+        while len(pieces) < self.fleet.n_drones:
+            longest = max(range(len(pieces)), key=lambda r: len(pieces[r]))
+            pieces.append([pieces[longest].pop()])
+        return pieces
+
 
 def fleet_setup(
     n_drones: object, fleet: object, field: Field, seed: int | None, time_limit_s: float | None
@@ -147,17 +158,15 @@ def fleet_result(
 ) -> PlanResult:
     """The references' routes (matrix indices) flown, staggered and scored: the PlanResult.
 
-    A drone the solver left idle gets the last target of the longest route (every drone
-    flies, as :func:`agri_gym.score_fleet` expects one tour each). ``resplit``: also re-split
+    A drone the solver left idle gets the last target of the longest route
+    (:meth:`FleetSetup.pieces`). ``resplit``: also re-split
     the routes' concatenation with the take-off offsets (the project's own step; the
     references go without it).
     """
-    pieces = [setup.cells(r) for r in routes if r]
-    while len(pieces) < setup.fleet.n_drones:
-        longest = max(range(len(pieces)), key=lambda r: len(pieces[r]))
-        pieces.append([pieces[longest].pop()])
     deadline = setup.watch.started + setup.limit_s
-    plan = plan_from_pieces(setup.field, pieces, setup.fleet, deadline=deadline, resplit=resplit)
+    plan = plan_from_pieces(
+        setup.field, setup.pieces(routes), setup.fleet, deadline=deadline, resplit=resplit
+    )
     info = {
         **info,
         "feasible": plan.score.valid,

@@ -153,10 +153,7 @@ def _flown_best(
     for i, routes in enumerate(ranked[:FLOWN_CANDIDATES]):
         if time.perf_counter() + 3 * cost + setup.post_s > deadline:
             break
-        pieces = [setup.cells(r) for r in routes if r]
-        while len(pieces) < setup.fleet.n_drones:  # every drone flies (as fleet_result does)
-            longest = max(range(len(pieces)), key=lambda r: len(pieces[r]))
-            pieces.append([pieces[longest].pop()])
+        pieces = setup.pieces(routes)
         t0 = time.perf_counter()
         try:
             plan = plan_from_pieces(

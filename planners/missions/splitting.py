@@ -39,7 +39,14 @@ from agri_gym.field import Field, check_field
 from agri_gym.sorties import LIMIT_RTOL
 from agri_gym.tour import as_tour
 
-__all__ = ["OBJECTIVES", "check_objective", "split", "split_report", "split_time_s"]
+__all__ = [
+    "OBJECTIVES",
+    "battery_may_bind",
+    "check_objective",
+    "split",
+    "split_report",
+    "split_time_s",
+]
 
 #: What a mission planner may minimise: the mission time or the energy of the flight.
 OBJECTIVES = ("time", "energy")
@@ -78,12 +85,12 @@ def split_time_s(field: Field, objective: str = "energy") -> float:
     check_field(field)
     drone = field.drone
     pass_s = SPLIT_S_PER_TARGET * field.n_targets
-    if not drone.has_energy_model or (objective == "time" and not _battery_may_bind(field)):
+    if not drone.has_energy_model or (objective == "time" and not battery_may_bind(field)):
         return pass_s
     return pass_s + estimated_build_s(field)
 
 
-def _battery_may_bind(field: Field) -> bool:
+def battery_may_bind(field: Field) -> bool:
     """Whether ``battery_wh`` may cut a split for time (a heuristic: it only sizes a budget)."""
     drone = field.drone
     if drone.battery_wh is None or not drone.has_energy_model:

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from planners.qubo.slots import SlotLegs, slot_block, slot_columns, slot_legs
+from planners.qubo.slots import slot_block, slot_columns, slot_legs
 
 __all__ = [
     "FLEET_MAX_TARGETS",
@@ -176,11 +176,9 @@ def build_fleet_model(
         raise TypeError(f"closed must be a bool, got {type(closed).__name__}")
     n_slots = drones * slots
     big = 2.0 * float(times.max()) + 1.0
-    legs = slot_legs(times, 0, range(1, m + 1), n_slots, big)
-    if not closed:  # the way home is free: into an idle slot and from the last slot
-        leg = legs.leg.copy()
-        leg[:m, m:] = 0.0
-        legs = SlotLegs(leg, legs.out, np.zeros_like(legs.home), legs.flies)
+    # open routes: the way home is free (into an idle slot and from the last slot)
+    home = None if closed else np.zeros_like(times)
+    legs = slot_legs(times, 0, range(1, m + 1), n_slots, big, home_times=home)
     first = np.tile(legs.out, (drones, 1))
     y, objective, constraints = slot_block(legs, first, drones, slots, big)
     if balance > 0:

@@ -34,7 +34,7 @@ from agri_gym.field import Field
 from agri_gym.sorties import LIMIT_RTOL
 from agri_gym.tour import score_tour
 from planners.base import DENSE_BUDGET_SHARE, PlanResult, Stopwatch, dense_estimate_s
-from planners.missions.splitting import SPLIT_S_PER_TARGET, split, split_time_s
+from planners.missions.splitting import battery_may_bind, split, split_time_s
 from planners.reference.child import run_in_child
 from planners.reference.common import greedy_order_sparse
 
@@ -286,7 +286,4 @@ def _repair_room_s(field: Field, limited: bool) -> float:
     past the budget before (PyVRP's time rows of the energy benchmark: 8.9-10.0 s at 8 s on the
     battery-bound fields). Nothing is kept where the battery cannot bind.
     """
-    if not limited:
-        return 0.0
-    need = split_time_s(field, "time")
-    return need if need > SPLIT_S_PER_TARGET * field.n_targets * (1 + 1e-9) else 0.0
+    return split_time_s(field, "time") if limited and battery_may_bind(field) else 0.0

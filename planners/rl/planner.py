@@ -235,9 +235,8 @@ class RLPlanner:
         per_cell_s = (time.perf_counter() - t0) / self.crop**2  # per crop cell, whole rollout
         raw_best_s = tour_time_s(field, tour)
         t1 = time.perf_counter()
-        best = tour if polish is None else polish(tour, deadline)
+        best, best_s = (tour, raw_best_s) if polish is None else polish(tour, deadline, raw_best_s)
         polish_s = time.perf_counter() - t1
-        best_s = tour_time_s(field, best)
         rng = np.random.default_rng(seed)
         queue = [c for c in BIG_CROPS if c != self.crop]
         rollouts = 1
@@ -260,12 +259,12 @@ class RLPlanner:
             rollouts += 1
             if info["appended_after_deadline"]:
                 break  # cut short: not the policy's tour
-            raw_best_s = min(raw_best_s, tour_time_s(field, cand))
+            value = tour_time_s(field, cand)
+            raw_best_s = min(raw_best_s, value)
             if polish is not None:
                 t1 = time.perf_counter()
-                cand = polish(cand, deadline)
+                cand, value = polish(cand, deadline, value)
                 polish_s = time.perf_counter() - t1
-            value = tour_time_s(field, cand)
             if value < best_s:
                 best, best_s = cand, value
                 kind = f"sampled (T={SAMPLE_TEMPERATURE})" if sampled else "greedy"
@@ -288,8 +287,8 @@ class RLPlanner:
         if polish is None or len(tour) != field.n_targets:
             return tour, extra
         before = tour_time_s(field, tour)
-        tour = polish(tour, deadline)
-        return tour, {**extra, "polish": polish.info(before, tour_time_s(field, tour))}
+        tour, after = polish(tour, deadline, before)
+        return tour, {**extra, "polish": polish.info(before, after)}
 
     def _polisher(self, field: Field, seed: int | None) -> PathPolish | None:
         """The descent for ``field``'s rollouts (``None`` without a polish)."""

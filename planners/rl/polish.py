@@ -67,21 +67,30 @@ class PathPolish:
         self.kept = 0
         self._legs: LegCosts | None = None
 
-    def __call__(self, tour: tuple[int, ...], deadline: float | None) -> tuple[int, ...]:
-        """``tour`` (every target once, the start first) after the descent, never slower."""
+    def __call__(
+        self, tour: tuple[int, ...], deadline: float | None, before_s: float | None = None
+    ) -> tuple[tuple[int, ...], float]:
+        """``tour`` (every target once, the start first) after the descent, and its flight time.
+
+        Never slower than ``tour``; ``before_s``: ``tour``'s flight time when the caller has it.
+        """
         self.calls += 1
         field, n = self.field, self.field.n_targets
+        before = tour_time_s(field, tour) if before_s is None else before_s
         if n < 4 or len(tour) != n or (deadline is not None and time.perf_counter() >= deadline):
-            return tour
+            return tour, before
         if self._legs is None:
             self._legs = leg_costs(field, min(CANDIDATES, n - 1), DENSE_MAX_TARGETS)
         positions = np.asarray(field.target_position)[np.asarray(tour, dtype=np.int64)]
         out = descend(self._legs, positions.astype(np.int64), self.rng, deadline)
         polished = tuple(int(c) for c in np.asarray(field.targets)[out])
-        if polished[0] != tour[0] or tour_time_s(field, polished) >= tour_time_s(field, tour):
-            return tour
+        if polished[0] != tour[0]:
+            return tour, before
+        after = tour_time_s(field, polished)
+        if after >= before:
+            return tour, before
         self.kept += 1
-        return polished
+        return polished, after
 
     def info(self, before_s: float, after_s: float) -> dict[str, Any]:
         """What the polish did, for ``PlanResult.info["polish"]``."""
