@@ -9,8 +9,10 @@ flying together:
   a power model); it takes off at its start time (``start_s``, a stagger the planner chooses);
 * the station refills ``station_slots`` drones at a time (``turnaround_s`` each): a drone that
   lands while every slot is busy waits on the ground, and the wait is in its time;
+* a plan may hold a refilled drone on the ground until its sortie's launch time (``launches_s``,
+  "not before" each sortie; :mod:`agri_gym.station`), and the hold is in its time;
 * airborne drones keep ``separation_m`` apart at every moment; a drone on the ground at the
-  station (before its take-off, refilling, waiting, or done) is out of the air. The check
+  station (before its take-off, refilling, waiting, held, or done) is out of the air. The check
   samples the flight every ``step_s`` (default: an eighth of the separation at twice the
   speed, at most 0.1 s), so an approach closer than 7/8 of the separation is never missed.
   A conflict names the two drones, the time and the place (grid metres and, on a real field,
@@ -24,7 +26,6 @@ is reported, never raised.
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -39,9 +40,19 @@ from agri_gym.checks import (
 )
 from agri_gym.field import Field, check_field
 from agri_gym.motion import path_positions, tour_polyline
+from agri_gym.station import separation_step_s, station_schedule
 from agri_gym.tour import TourScore, as_tour, score_tour
 
-__all__ = ["MAX_SEPARATION_SAMPLES", "Conflict", "FleetScore", "FleetSpec", "score_fleet"]
+__all__ = [
+    "MAX_SEPARATION_SAMPLES",
+    "Conflict",
+    "FleetScore",
+    "FleetSpec",
+    "check_launches_s",
+    "score_fleet",
+    "sortie_paths",
+    "sortie_tracks",
+]
 
 #: The separation check's most (drone pairs or drones) x sampled instants: a plan whose
 #: check would sample more (a tiny ``step_s``, a late take-off, hundreds of drones) is refused
@@ -110,6 +121,7 @@ class FleetScore:
         takeoffs_s: each drone's take-off time of each sortie.
         landings_s: each drone's landing time of each sortie (its end for an open path).
         waits_s: each drone's total wait for a free station slot.
+        holds_s: each drone's total hold on the ground for its sorties' launch times.
     """
 
     valid: bool
@@ -121,6 +133,7 @@ class FleetScore:
     takeoffs_s: tuple[tuple[float, ...], ...]
     landings_s: tuple[tuple[float, ...], ...]
     waits_s: tuple[float, ...]
+    holds_s: tuple[float, ...] = ()
 
 
 def _sorties(field: Field, tour: tuple[int, ...]) -> list[tuple[int, ...]]:
@@ -136,31 +149,40 @@ def _sorties(field: Field, tour: tuple[int, ...]) -> list[tuple[int, ...]]:
     return out
 
 
-def _schedule(
-    field: Field, flights: list[list[float]], start_s: Sequence[float], slots: int
-) -> tuple[list[list[float]], list[list[float]], list[float]]:
-    """Take-off and landing times of every sortie, the station shared (first come, first served)."""
-    turnaround = field.drone.turnaround_s
-    takeoffs = [[float(start_s[d])] for d in range(len(flights))]
-    landings: list[list[float]] = [[] for _ in flights]
-    waits = [0.0] * len(flights)
-    free = [0.0] * slots  # when each slot is next free
-    heapq.heapify(free)
-    events = [(takeoffs[d][0] + flights[d][0], d, 0) for d in range(len(flights)) if flights[d]]
-    heapq.heapify(events)
-    while events:
-        landed, d, k = heapq.heappop(events)
-        landings[d].append(landed)
-        if k + 1 >= len(flights[d]):
-            continue
-        slot_free = heapq.heappop(free)
-        begin = max(landed, slot_free)
-        waits[d] += begin - landed
-        done = begin + turnaround
-        heapq.heappush(free, done)
-        takeoffs[d].append(done)
-        heapq.heappush(events, (done + flights[d][k + 1], d, k + 1))
-    return takeoffs, landings, waits
+def sortie_paths(field: Field, tour: Sequence[int] | np.ndarray) -> list[np.ndarray]:
+    """The flown polyline (``(P, 2)`` metres) of each sortie of ``tour``.
+
+    As the separation check flies it: the tour cut at its landings, each piece from the station
+    to the station (or to its end).
+    """
+    cells = as_tour(tour)
+    if not cells:
+        return []
+    return [tour_polyline(field, np.asarray(s, dtype=np.int64))[0] for s in _sorties(field, cells)]
+
+
+def sortie_tracks(
+    field: Field, tour: Sequence[int] | np.ndarray, flights_s: Sequence[float], step_s: float
+) -> list[np.ndarray]:
+    """Where the drone is on each sortie of ``tour``, every ``step_s`` from its take-off.
+
+    Each sortie's ``(n, 2)`` positions (metres) at ``0, step_s, 2 step_s, ...`` after its
+    take-off, by the field's motion model, one instant past its flight time ``flights_s[k]``
+    (there it is at its end): what :func:`score_fleet`'s separation check samples of a sortie
+    that takes off on its time grid.
+
+    Raises:
+        ValueError: not one flight time per sortie, or a step that is not positive.
+    """
+    step = check_positive_float(step_s, "step_s")
+    paths = sortie_paths(field, tour)
+    if len(paths) != len(flights_s):
+        raise ValueError(f"{len(flights_s)} flight times for {len(paths)} sorties")
+    drone = field.drone
+    return [
+        path_positions(p, drone, np.arange(math.floor(float(f) / step) + 2) * step)
+        for p, f in zip(paths, flights_s, strict=True)
+    ]
 
 
 def score_fleet(
@@ -169,6 +191,7 @@ def score_fleet(
     *,
     fleet: FleetSpec | None = None,
     start_s: Sequence[float] | None = None,
+    launches_s: Sequence[Sequence[float]] | None = None,
 ) -> FleetScore:
     """Score one tour per drone flying together (see the module docstring).
 
@@ -177,10 +200,14 @@ def score_fleet(
         tours: one tour per drone, each starting at the station.
         fleet: the fleet's rules (default: as many drones as tours, 10 m, one slot).
         start_s: each drone's take-off time in seconds (default all 0).
+        launches_s: each drone's launch times, one per sortie at most: a sortie takes off
+            once the drone is refilled and not before its launch time (default, or empty:
+            none).
 
     Raises:
         ValueError: malformed input only: not one tour per drone, a tour that is not a
-            sequence of ints, a bad start time. A bad plan is reported.
+            sequence of ints, a bad start or launch time, more launch times than sorties. A
+            bad plan is reported.
     """
     field = check_field(field)
     if (
@@ -205,6 +232,7 @@ def score_fleet(
     if len(starts) != len(cells):
         raise ValueError(f"start_s has {len(starts)} entries for {len(cells)} drones")
     starts = [check_non_negative_float(s, f"start_s[{d}]") for d, s in enumerate(starts)]
+    launches = check_launches_s(launches_s, len(cells))
     problems: list[str] = []
     pos = field.target_position
     owner = np.full(field.n_targets, -1)
@@ -233,9 +261,18 @@ def score_fleet(
     if not flyable:
         inf = math.inf
         return FleetScore(False, tuple(problems) or ("a tour cannot be flown",), inf,
-                          tuple(scores), None, (), (), (), (0.0,) * len(cells))  # fmt: skip
+                          tuple(scores), None, (), (), (), (0.0,) * len(cells),
+                          (0.0,) * len(cells))  # fmt: skip
     flights = [list(s.sortie_times_s) for s in scores]
-    takeoffs, landings, waits = _schedule(field, flights, starts, fleet.station_slots)
+    for d, times in enumerate(launches or ()):
+        if len(times) > len(flights[d]):
+            raise ValueError(
+                f"launches_s[{d}] has {len(times)} launch times for drone {d + 1}'s "
+                f"{len(flights[d])} sorties"
+            )
+    plan = station_schedule(flights, starts, turnaround_s=field.drone.turnaround_s,
+                            slots=fleet.station_slots, launches_s=launches)  # fmt: skip
+    takeoffs, landings = plan.takeoffs_s, plan.landings_s
     makespan = max((max(land) for land in landings if land), default=0.0)
     conflicts: list[Conflict] = []
     if fleet.separation_m > 0 and len(cells) > 1:
@@ -254,22 +291,49 @@ def score_fleet(
         drones=tuple(scores),
         energy_wh=None if any(e is None for e in energies) else float(sum(energies)),  # type: ignore[arg-type]
         conflicts=tuple(conflicts),
-        takeoffs_s=tuple(tuple(t) for t in takeoffs),
-        landings_s=tuple(tuple(x) for x in landings),
-        waits_s=tuple(waits),
+        takeoffs_s=takeoffs,
+        landings_s=landings,
+        waits_s=plan.waits_s,
+        holds_s=plan.holds_s,
     )
+
+
+def check_launches_s(
+    launches_s: Sequence[Sequence[float]] | None, n_drones: int
+) -> list[list[float]] | None:
+    """``launches_s`` as lists of checked times (one list per drone), or ``None``.
+
+    Raises:
+        ValueError: not one sequence per drone, or a time that is negative or not finite.
+    """
+    if launches_s is None:
+        return None
+    if isinstance(launches_s, (str, bytes)) or not isinstance(launches_s, (Sequence, np.ndarray)):
+        raise ValueError(f"launches_s must be one sequence per drone, got {describe(launches_s)}")
+    rows = list(launches_s)
+    if not rows:  # a plan without launch times (PlanResult.launches_s's default)
+        return None
+    if len(rows) != n_drones:
+        raise ValueError(f"launches_s has {len(rows)} entries for {n_drones} drones")
+    out = []
+    for d, row in enumerate(rows):
+        if isinstance(row, (str, bytes)) or not isinstance(row, (Sequence, np.ndarray)):
+            raise ValueError(f"launches_s[{d}] must be a sequence of times, got {describe(row)}")
+        out.append([check_non_negative_float(t, f"launches_s[{d}][{k}]") for k, t in
+                    enumerate(np.asarray(row, dtype=object).ravel().tolist())])  # fmt: skip
+    return out
 
 
 def _conflicts(
     field: Field,
     cells: list[tuple[int, ...]],
-    takeoffs: list[list[float]],
-    landings: list[list[float]],
+    takeoffs: tuple[tuple[float, ...], ...],
+    landings: tuple[tuple[float, ...], ...],
     fleet: FleetSpec,
     makespan: float,
 ) -> list[Conflict]:
     drone = field.drone
-    step = fleet.step_s or min(0.1, fleet.separation_m / (16.0 * drone.speed_mps))
+    step = separation_step_s(drone.speed_mps, fleet.separation_m, fleet.step_s)
     pairs = len(cells) * (len(cells) - 1) // 2
     samples = (makespan / step + 2.0) * max(pairs, len(cells))
     if not samples <= MAX_SEPARATION_SAMPLES:
@@ -282,14 +346,11 @@ def _conflicts(
     times = np.arange(0.0, makespan + step, step)
     xy = np.full((len(cells), times.size, 2), np.nan)  # NaN: on the ground
     for d, tour in enumerate(cells):
-        sorties = _sorties(field, tour)
-        if len(sorties) != len(takeoffs[d]):
+        if len(_sorties(field, tour)) != len(takeoffs[d]):
             # a malformed tour (one not from the station: the deep fuzz run's finding) whose
             # cuts do not line up with the schedule's sorties; score_tour reports it above
             continue
-        for k, sortie in enumerate(sorties):
-            arr = np.asarray(sortie, dtype=np.int64)
-            points, _ = tour_polyline(field, arr)
+        for k, points in enumerate(sortie_paths(field, tour)):
             t0, t1 = takeoffs[d][k], landings[d][k]
             inside = (times >= t0) & (times <= t1)
             xy[d, inside] = path_positions(points, drone, times[inside] - t0)

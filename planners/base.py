@@ -122,6 +122,9 @@ class PlanResult:
             then the first drone's. A one-drone result holds ``(tour,)`` (filled in: a result
             made with fewer than two tours always mirrors ``tour``).
         start_s: each drone's take-off time in seconds (the stagger), as long as ``tours``.
+        launches_s: each drone's launch time of each sortie (``launches_s`` of
+            :func:`agri_gym.score_fleet`: a refilled drone holds on the ground until then);
+            empty when the plan has none.
     """
 
     tour: tuple[int, ...]
@@ -131,13 +134,19 @@ class PlanResult:
     info: Mapping[str, Any] = field(default_factory=dict)
     tours: tuple[tuple[int, ...], ...] = ()
     start_s: tuple[float, ...] = ()
+    launches_s: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.tours) < 2:  # one drone: the tours are the tour (also after a replace)
             object.__setattr__(self, "tours", (tuple(self.tour),) if self.tour else ())
             object.__setattr__(self, "start_s", (0.0,) if self.tour else ())
+            object.__setattr__(self, "launches_s", ())
         elif len(self.start_s) != len(self.tours):
             raise ValueError(f"start_s has {len(self.start_s)} entries for {len(self.tours)} tours")
+        elif self.launches_s and len(self.launches_s) != len(self.tours):
+            raise ValueError(
+                f"launches_s has {len(self.launches_s)} entries for {len(self.tours)} tours"
+            )
 
 
 @runtime_checkable

@@ -32,7 +32,7 @@ import numpy as np
 
 import planners
 from agri_gym import DroneSpec, Field
-from agri_gym.files import atomic_write_text
+from agri_gym.files import atomic_output, atomic_write_text
 from agri_gym.fleet import FleetSpec, score_fleet
 from agri_gym.generators import realistic_field
 
@@ -50,7 +50,8 @@ DRONE = DroneSpec(motion="stop-and-turn", tank_l=20.0, battery_s=900.0, turnarou
 PLANNERS = ("qubo", "serpentine", "lkh", "fleet-mtsp", "fleet-ortools", "fleet-pyvrp")
 REFERENCES = ("fleet-ortools", "fleet-pyvrp")
 COLUMNS = ("field", "ha", "targets", "planner", "k", "makespan_s", "valid", "conflicts",
-           "wait_s", "wall_s", "cpu_s", "budget_s", "start_s", "fallback", "load1")  # fmt: skip
+           "wait_s", "hold_s", "wall_s", "cpu_s", "budget_s", "start_s", "fallback",
+           "load1")  # fmt: skip
 
 
 def make_field(name: str) -> Field:
@@ -65,7 +66,13 @@ def run_one(fld: Field, planner: str, k: int, budget: float) -> dict[str, Any]:
     t0, cpu0 = time.perf_counter(), _cpu_s()
     result = planners.plan_fleet(fld, planner, k, seed=0, time_limit_s=budget)
     wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
-    score = score_fleet(fld, result.tours, fleet=FleetSpec(k), start_s=result.start_s)
+    score = score_fleet(
+        fld,
+        result.tours,
+        fleet=FleetSpec(k),
+        start_s=result.start_s,
+        launches_s=result.launches_s,
+    )
     return {
         "field": fld.name,
         "ha": round(fld.n_targets * fld.cell_width_m**2 / 1e4, 2),
@@ -76,6 +83,8 @@ def run_one(fld: Field, planner: str, k: int, budget: float) -> dict[str, Any]:
         "valid": score.valid,
         "conflicts": len(score.conflicts),
         "wait_s": round(sum(score.waits_s), 1),
+        # the holds on the ground for the sorties' launch times (planners.fleet.reserve)
+        "hold_s": round(sum(score.holds_s), 1),
         "wall_s": round(wall, 2),
         # CPU seconds of the call (its solver children included): far below wall_s, it waited
         "cpu_s": round(cpu, 2),
@@ -182,6 +191,33 @@ def table(summary: dict[str, Any], names: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def speedup_figure(summary: dict[str, Any], path: Path) -> None:
+    """Speed-up (makespan(1) / makespan(K)) of the best project planner against K, per field."""
+    import matplotlib  # only the figure needs it
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # only the figure needs it
+
+    per = summary["per_field_k"]
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ks = sorted({e["k"] for e in per})
+    ax.plot(ks, ks, color="0.7", lw=1, label="ideal (K)")
+    ax.plot(ks, [0.9 * k for k in ks], color="0.5", lw=1, ls="--", label="goal (0.9 K)")
+    for f in dict.fromkeys(e["field"] for e in per):
+        pts = [(e["k"], e["speedup_best"]) for e in per if e["field"] == f and "speedup_best" in e]
+        if pts:
+            ax.plot(*zip(*pts, strict=True), marker="o", label=f)
+    ax.set_xlabel("drones K")
+    ax.set_ylabel("makespan(1) / makespan(K), best planner")
+    ax.set_xticks(ks)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_output(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -191,18 +227,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget", type=float, default=15.0, help="seconds per plan")
     ap.add_argument("--out", type=Path, default=Path("results/fleet"))
     ap.add_argument("--fresh", action="store_true", help="ignore the rows of an earlier run")
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="the speed-up figure (default: OUT/speedup.png)")  # fmt: skip
     args = ap.parse_args(argv)
     names = [p for p in args.planners.split(",") if p]
     ks = [int(k) for k in args.ks.split(",")]
     args.out.mkdir(parents=True, exist_ok=True)
     rows = [] if args.fresh else read_rows(args.out)
     done = {(r["field"], r["planner"], r["k"]) for r in rows}
-    if "fleet-mtsp" in names:
-        planners.mtsp.warm_kernels()  # no plan's budget pays for the first compile
-    warm = Field.rectangle(6, 6).with_drone(DRONE)
-    for p in names:  # first-call compiles and imports stay out of the rows
-        planners.plan_fleet(warm, p, 2, seed=0, time_limit_s=1.0)
     todo = [(f, p, k) for f in args.fields.split(",") for k in ks for p in names]
+    if any(t not in done for t in todo):
+        if "fleet-mtsp" in names:
+            planners.mtsp.warm_kernels()  # no plan's budget pays for the first compile
+        warm = Field.rectangle(6, 6).with_drone(DRONE)
+        for p in names:  # first-call compiles and imports stay out of the rows
+            planners.plan_fleet(warm, p, 2, seed=0, time_limit_s=1.0)
     try:
         for i, (f, p, k) in enumerate(todo, 1):
             if (f, p, k) in done:
@@ -219,6 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=1) + "\n")
     text = table(summary, names)
     atomic_write_text(args.out / "table.md", text)
+    speedup_figure(summary, args.figure or args.out / "speedup.png")
     print(text)
     print(f"mean best/ref {summary['mean_ratio_best_over_ref']}, worst "
           f"{summary['worst_ratio_best_over_ref']}, conflicts {summary['conflicts']}, "

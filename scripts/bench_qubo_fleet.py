@@ -82,7 +82,13 @@ def run_one(field: Field, method: str, k: int, seed: int, budget: float, cap: in
     t0 = time.perf_counter()
     result = planner.plan(field, seed=seed, time_limit_s=budget)
     wall = time.perf_counter() - t0
-    score = score_fleet(field, result.tours, fleet=FleetSpec(k), start_s=result.start_s)
+    score = score_fleet(
+        field,
+        result.tours,
+        fleet=FleetSpec(k),
+        start_s=result.start_s,
+        launches_s=result.launches_s,
+    )
     qubo = result.info.get("fleet_qubo", {})
     return {
         "field": field.name,

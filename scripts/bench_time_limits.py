@@ -117,7 +117,11 @@ def is_valid(field: Field, result: Any, fleet: int = 0) -> bool:
     if not fleet:
         return bool(score_tour(field, result.tour).valid)
     spec = FleetSpec(fleet)
-    return bool(score_fleet(field, result.tours, fleet=spec, start_s=result.start_s).valid)
+    return bool(
+        score_fleet(
+            field, result.tours, fleet=spec, start_s=result.start_s, launches_s=result.launches_s
+        ).valid
+    )
 
 
 def fleet_names(names: list[str]) -> list[str]:

@@ -60,7 +60,11 @@ def test_two_drones_on_a_drawn_field(
     assert record["drones"] == 2 and len(record["tours"]) == 2
     fld = Field.from_ascii(ART, drone=DroneSpec(motion="stop-and-turn"))
     score = score_fleet(
-        fld, record["tours"], fleet=FleetSpec(2, separation_m=6.0), start_s=record["start_s"]
+        fld,
+        record["tours"],
+        fleet=FleetSpec(2, separation_m=6.0),
+        start_s=record["start_s"],
+        launches_s=record["launches_s"],
     )
     # the file holds what the scorer accepts, and the printed makespan is the scorer's
     assert score.valid and score.conflicts == (), score.problems
@@ -109,12 +113,30 @@ def test_a_parcel_flown_by_two_drones_gives_one_mission_each(
     base = tmp_path / "mission.waypoints"
     rc, out, err = _run(["plan", "--field", str(parcel), "--planner", "greedy", "--seed", "0",
                          "--time-limit", "3", "--drones", "2", "--out", str(base),
-                         "--out", str(tmp_path / "fleet.json")], capsys)  # fmt: skip
+                         "--out", str(tmp_path / "fleet.json"),
+                         "--report", str(tmp_path / "report.json")], capsys)  # fmt: skip
     assert rc == 0, err
     assert not base.exists()
     record = json.loads((tmp_path / "fleet.json").read_text())
+    # the --report JSON: the fleet's summary, the union's coverage and each drone's
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["fleet"]["makespan_s"] == pytest.approx(record["makespan_s"])
+    assert report["fleet"]["conflicts"] == 0 and len(report["fleet"]["per_drone"]) == 2
+    assert [d["takeoffs_s"] for d in report["fleet"]["per_drone"]] == record["launches_s"]
+    each = [d["covered_pct"] for d in report["drones_coverage"]]
+    assert report["coverage"]["covered_pct"] > max(each) and max(each) < 90.0
+    # the drones' swaths overlap at their borders: the union is less than the sum
+    assert 95.0 <= report["coverage"]["covered_pct"] <= sum(each)
+    assert report["coverage"]["sorties"] == sum(d["sorties"] for d in report["drones_coverage"])
+    assert "fleet coverage:" in out
     fld = read_field(parcel, 5.0, drone=DroneSpec(motion="stop-and-turn"))
-    score = score_fleet(fld, record["tours"], fleet=FleetSpec(2), start_s=record["start_s"])
+    score = score_fleet(
+        fld,
+        record["tours"],
+        fleet=FleetSpec(2),
+        start_s=record["start_s"],
+        launches_s=record["launches_s"],
+    )
     assert score.valid and not score.conflicts, score.problems
     for d in (1, 2):
         path = tmp_path / f"mission-{d}.waypoints"

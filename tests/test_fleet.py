@@ -68,6 +68,36 @@ def test_two_drones_on_the_same_line_conflict_unless_staggered() -> None:
     assert apart.makespan_s == pytest.approx(2.5 + 9 * 5 / 5.0)
 
 
+def test_a_launch_time_holds_a_sortie_on_the_ground() -> None:
+    field = _corridor()  # paper model, 5 m/s, two cells a sortie, 0.1 s sampling step
+    s = field.start
+    far = [s, 9, s]  # 45 m out and back: 18 s in the air
+    near = [s, 1, s, 2, 3, s, 4, 5, s, 6, 7, s, 8, s]  # the first sortie sprays the start too
+    fleet = FleetSpec(n_drones=2, separation_m=10.0)
+    # far takes off at 80 s and lands at 98 s; near is refilled at 92 s and flies 10 + 5 + 15 m
+    # (6 s) into far's way home: they meet
+    blind = score_fleet(field, [far, near], fleet=fleet, start_s=[80.0, 0.0])
+    assert blind.takeoffs_s[1][1] == pytest.approx(92.0)
+    assert any(92.0 <= c.time_s <= 98.0 for c in blind.conflicts), blind.problems
+    # launched at 98.2 s instead (far is down): held 6.2 s, and clear
+    held = score_fleet(field, [far, near], fleet=fleet, start_s=[80.0, 0.0],
+                       launches_s=[[], [0.0, 98.2]])  # fmt: skip
+    assert held.valid, held.problems
+    assert held.takeoffs_s[1][1] == pytest.approx(98.2)
+    assert held.holds_s == pytest.approx((0.0, 6.2)) and held.waits_s == blind.waits_s
+    assert held.makespan_s == pytest.approx(blind.makespan_s + 6.2)
+    # a launch time before the drone is refilled holds nothing
+    early = score_fleet(field, [far, near], fleet=fleet, start_s=[80.0, 0.0],
+                        launches_s=[[50.0], [0.0, 10.0]])  # fmt: skip
+    assert early.takeoffs_s == blind.takeoffs_s and early.holds_s == (0.0, 0.0)
+    with pytest.raises(ValueError, match="2 launch times for drone 1's 1 sorties"):
+        score_fleet(field, [far, near], fleet=fleet, launches_s=[[0.0, 1.0], []])
+    with pytest.raises(ValueError, match=r"launches_s\[1\]\[0\]"):
+        score_fleet(field, [far, near], fleet=fleet, launches_s=[[], [-1.0]])
+    with pytest.raises(ValueError, match="launches_s has 1 entries for 2 drones"):
+        score_fleet(field, [far, near], fleet=fleet, launches_s=[[]])
+
+
 def test_positions_follow_the_motion_model() -> None:
     drone = DroneSpec(motion="stop-and-turn")  # 5 m/s, 2.5 m/s^2
     pts = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 30.0]])

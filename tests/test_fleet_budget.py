@@ -36,7 +36,9 @@ def field_20ha() -> Field:
 
 def _rescored(fld: Field, result: PlanResult, k: int) -> None:
     assert len(result.tours) == k and len(result.start_s) == k
-    score = score_fleet(fld, result.tours, fleet=FleetSpec(k), start_s=result.start_s)
+    score = score_fleet(
+        fld, result.tours, fleet=FleetSpec(k), start_s=result.start_s, launches_s=result.launches_s
+    )
     assert score.valid and not score.conflicts, score.problems[:3]
     assert result.info["feasible"] is True
 

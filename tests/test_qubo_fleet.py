@@ -148,7 +148,13 @@ def test_make_qubo_plans_small_fleets_natively(field: Field, k_count: int) -> No
     assert result.info["fleet_qubo"]["num_variables"] >= (field.n_targets - 1) ** 2
     assert result.info["fleet_qubo"]["closed"] == field.drone.limited
     assert len(result.tours) == k_count
-    score = score_fleet(field, result.tours, fleet=FleetSpec(k_count), start_s=result.start_s)
+    score = score_fleet(
+        field,
+        result.tours,
+        fleet=FleetSpec(k_count),
+        start_s=result.start_s,
+        launches_s=result.launches_s,
+    )
     assert score.valid, score
     assert score.conflicts == ()
     assert result.info["feasible"] and result.info["conflicts"] == 0
@@ -166,7 +172,13 @@ def test_above_the_threshold_the_decomposition_runs() -> None:
     )
     assert result.info["fleet_path"] == DECOMPOSITION_PATH
     assert "fleet_qubo" not in result.info
-    score = score_fleet(field, result.tours, fleet=FleetSpec(2), start_s=result.start_s)
+    score = score_fleet(
+        field,
+        result.tours,
+        fleet=FleetSpec(2),
+        start_s=result.start_s,
+        launches_s=result.launches_s,
+    )
     assert score.valid and score.conflicts == ()
 
 
@@ -207,5 +219,11 @@ def test_amplify_ae_solves_the_fleet_model() -> None:
     )
     assert result.info["fleet_path"] == NATIVE_PATH
     assert result.info["fleet_qubo"]["backend"] == "amplify-ae"
-    score = score_fleet(field, result.tours, fleet=FleetSpec(2), start_s=result.start_s)
+    score = score_fleet(
+        field,
+        result.tours,
+        fleet=FleetSpec(2),
+        start_s=result.start_s,
+        launches_s=result.launches_s,
+    )
     assert score.valid and score.conflicts == ()

@@ -36,7 +36,7 @@ from pettingzoo import ParallelEnv
 from agri_gym.bounds import lower_bound_s
 from agri_gym.checks import check_non_negative_float, check_positive_int, check_seed
 from agri_gym.field import Field, check_field
-from agri_gym.fleet import FleetScore, FleetSpec, score_fleet
+from agri_gym.fleet import FleetScore, FleetSpec, check_launches_s, score_fleet
 from agri_gym.sorties import LIMIT_RTOL
 
 __all__ = ["CONFLICT_PENALTY", "AgriSprayFleetEnv", "replay_fleet"]
@@ -56,6 +56,8 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         fleet: the fleet's rules (default ``FleetSpec(n_drones)``).
         start_s: each drone's take-off time (default: the separation stagger).
         max_cycles: steps before truncation (default ``4 * n_targets + 8``).
+        launches_s: each drone's launch time of each sortie, as :func:`agri_gym.score_fleet`
+            takes them (a plan's ``PlanResult.launches_s``; default none).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"name": "agrispray_fleet_v0", "render_modes": []}
@@ -67,6 +69,7 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         fleet: FleetSpec | None = None,
         start_s: Sequence[float] | None = None,
         max_cycles: int | None = None,
+        launches_s: Sequence[Sequence[float]] | None = None,
     ) -> None:
         self.field = check_field(field if field is not None else Field.rectangle(6, 6))
         k = check_positive_int(n_drones, "n_drones")
@@ -85,6 +88,7 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         if len(starts) != k:
             raise ValueError(f"start_s has {len(starts)} entries for {k} drones")
         self.start_s = [check_non_negative_float(s, f"start_s[{d}]") for d, s in enumerate(starts)]
+        self.launches_s = check_launches_s(launches_s, k)
         n = self.field.n_targets
         self.max_cycles = (
             4 * n + 8 if max_cycles is None else check_positive_int(max_cycles, "max_cycles")
@@ -214,7 +218,13 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         return out
 
     def _final_score(self) -> FleetScore:
-        return score_fleet(self.field, self.fleet_tours(), fleet=self.fleet, start_s=self.start_s)
+        return score_fleet(
+            self.field,
+            self.fleet_tours(),
+            fleet=self.fleet,
+            start_s=self.start_s,
+            launches_s=self.launches_s,
+        )
 
     def _scale(self) -> float:
         bound = float(lower_bound_s(self.field))

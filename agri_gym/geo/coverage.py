@@ -35,6 +35,7 @@ from agri_gym.sorties import LIMIT_RTOL
 __all__ = [
     "HOLE_MIN_M2",
     "CoverageReport",
+    "fleet_coverage",
     "mission_coverage",
     "path_coverage",
     "path_flight_time_s",
@@ -280,3 +281,38 @@ def mission_coverage(
     path = path_of_mission(fld, items)
     path = FlightPath(path.points, path.spray, path.sortie, path.stops, tuple(left_out))
     return path_coverage(fld, path)
+
+
+def fleet_coverage(
+    fld: Field, missions: Sequence[Sequence[MissionItem]], left_out: Sequence[dict[str, Any]] = ()
+) -> CoverageReport:
+    """The report of a fleet's missions (one item list per drone) flown as one field's cover.
+
+    The drones' paths are joined at the station (every mission starts there) into one path:
+    its coverage, double cover and holes are the fleet's; its times, distances, litres and
+    sortie counts are the drones' sums (each drone's own report is :func:`mission_coverage`).
+
+    Raises:
+        ValueError: no mission, or a mission with no waypoints.
+    """
+    if len(missions) == 0:
+        raise ValueError("fleet_coverage: no mission")
+    paths = [path_of_mission(fld, items) for items in missions]
+    points, spray, sortie, stops = [paths[0].points], [paths[0].spray], [paths[0].sortie], []
+    stops.append(paths[0].stops)
+    first = int(paths[0].sortie.max(initial=-1)) + 1
+    for path in paths[1:]:
+        # the join: from the last drone's station to this one's, no spray, in its first sortie
+        points.append(path.points)
+        spray.append(np.concatenate([[False], path.spray]))
+        sortie.append(np.concatenate([[first], path.sortie + first]))
+        stops.append(path.stops)
+        first += int(path.sortie.max(initial=-1)) + 1
+    joined = FlightPath(
+        np.concatenate(points),
+        np.concatenate(spray).astype(bool),
+        np.concatenate(sortie).astype(np.int64),
+        np.concatenate(stops).astype(bool),
+        tuple(left_out),
+    )
+    return path_coverage(fld, joined)

@@ -17,9 +17,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from agri_gym.fleet import FleetSpec, score_fleet
+from agri_gym.fleet import FleetScore, FleetSpec, score_fleet
 from agri_gym.geo import write_mission
+from agri_gym.geo.coverage import fleet_coverage, mission_coverage
 from agri_gym.geo.fleet_missions import fleet_mission_paths
+from agri_gym.geo.waypoints import build_mission
 from agri_gym.viz import fleet_view
 from planners import bench, plan_fleet
 from planners.cli.errors import EXIT_NO_TOUR
@@ -31,7 +33,7 @@ from planners.cli.outputs import (
     text_writer,
     write_outputs,
 )
-from planners.cli.planning import planner_budget_s, print_field
+from planners.cli.planning import is_geo_token, planner_budget_s, print_field, refuse_left_out
 
 __all__ = ["run_fleet_plan"]
 
@@ -62,11 +64,14 @@ def run_fleet_plan(args: argparse.Namespace, instance: Any, spec: Any, t_field: 
     )
     tours = [tuple(int(c) for c in tour) for tour in (result.tours or (result.tour,))]
     start_s = list(result.start_s) if result.start_s is not None else None
-    score = score_fleet(fld, tours, fleet=fleet, start_s=start_s)
+    score = score_fleet(fld, tours, fleet=fleet, start_s=start_s, launches_s=result.launches_s)
     take_offs = [times[0] if times else 0.0 for times in score.takeoffs_s]
     print(f"planner: {spec.label}, {args.drones} drones", file=out)
     for d, drone in enumerate(score.drones):
-        take_off = f", take-off {take_offs[d]:.1f} s, waits {score.waits_s[d]:.1f} s"
+        take_off = (
+            f", take-off {take_offs[d]:.1f} s, waits {score.waits_s[d]:.1f} s, "
+            f"holds {score.holds_s[d]:.1f} s"
+        )
         print(
             f"drone {d + 1}: {len(tours[d]) - 1} cells, flight {drone.flight_time_s:.1f} s, "
             f"{drone.sorties} sorties{take_off}",
@@ -91,16 +96,41 @@ def run_fleet_plan(args: argparse.Namespace, instance: Any, spec: Any, t_field: 
         "separation_m": fleet.separation_m,
         "tours": [list(t) for t in tours],
         "start_s": take_offs,
+        # the crew's launch schedule: every sortie's take-off (refilled, and its air clear);
+        # score_fleet(..., start_s=, launches_s=) of these gives the plan's score again
+        "launches_s": [list(times) for times in score.takeoffs_s],
         "makespan_s": score.makespan_s,
         "flight_time_s": [d.flight_time_s for d in score.drones],
         "wall_time_s": result.wall_time_s,
         "params": bench.json_safe(result.info.get("params", {})),
     }
+    # every drone's mission, built once for its files and the report (boundary files only)
+    missions = None
+    if is_geo_token(args.field):
+        missions = [
+            build_mission(
+                fld,
+                tour,
+                altitude_m=args.altitude,
+                firmware=args.firmware,
+                servo_channel=args.servo_channel,
+                servo_pwm_on=args.servo_pwm_on,
+                servo_pwm_off=args.servo_pwm_off,
+            )
+            for tour in tours
+        ]
     jobs: list[OutputJob] = []
+    if args.report is not None and missions is not None:
+        report = _fleet_report(fld, missions, score, fleet)
+        print(f"fleet coverage: {report['coverage_summary']}", file=out)
+        refuse_left_out(report.pop("union"), args)
+        jobs.append(OutputJob(args.report, ".json", json_writer(report), " (fleet report)"))
     for path in args.out:
         suffix = path.suffix.lower()
         if suffix in MISSION_SUFFIXES:
-            jobs += _mission_jobs(args, fld, tours, take_offs, path)
+            if missions is None:  # check_formats refuses these before planning
+                raise ValueError(f"{path}: a mission file needs a field read from a boundary file")
+            jobs += _mission_jobs(args, fld, tours, missions, take_offs, path)
         elif suffix == PAGE_SUFFIX:
             title = f"{instance.name or fld.name or args.field}: {spec.label}, {args.drones} drones"
             view = fleet_view(
@@ -118,10 +148,53 @@ def run_fleet_plan(args: argparse.Namespace, instance: Any, spec: Any, t_field: 
     return 0
 
 
+def _fleet_report(
+    fld: Any, missions: list[Any], score: FleetScore, fleet: FleetSpec
+) -> dict[str, Any]:
+    """The ``--report`` JSON of a fleet: the fleet's summary, its union's coverage, each drone's.
+
+    A part of the field is left out of the union only where every drone's mission left it out.
+    """
+    each = [mission_coverage(fld, m[0], m[2].left_out) for m in missions]
+    everyone = [p for p in each[0].left_out if all(p in r.left_out for r in each[1:])]
+    union = fleet_coverage(fld, [m[0] for m in missions], everyone)
+    drones = [
+        {
+            "flight_time_s": d.flight_time_s,
+            "mission_time_s": d.mission_time_s,
+            "sorties": d.sorties,
+            "energy_wh": d.energy_wh,
+            "waits_s": score.waits_s[k],
+            "holds_s": score.holds_s[k],
+            "takeoffs_s": list(score.takeoffs_s[k]),
+            "landings_s": list(score.landings_s[k]),
+        }
+        for k, d in enumerate(score.drones)
+    ]
+    return {
+        "fleet": {
+            "drones": fleet.n_drones,
+            "separation_m": fleet.separation_m,
+            "station_slots": fleet.station_slots,
+            "makespan_s": score.makespan_s,
+            "energy_wh": score.energy_wh,
+            "valid": score.valid,
+            "conflicts": len(score.conflicts),
+            "per_drone": drones,
+        },
+        # the union: its coverage is the fleet's; its times and counts the drones' sums
+        "coverage": union.to_dict(),
+        "coverage_summary": union.summary(),
+        "drones_coverage": [r.to_dict() for r in each],
+        "union": union,
+    }
+
+
 def _mission_jobs(
     args: argparse.Namespace,
     fld: Any,
     tours: list[tuple[int, ...]],
+    missions: list[Any],
     start_s: list[float],
     path: Path,
 ) -> list[OutputJob]:
@@ -129,8 +202,9 @@ def _mission_jobs(
     jobs = []
     for d, target in enumerate(fleet_mission_paths(path, len(tours))):
 
-        def write_to(tmp: Path, tour: tuple[int, ...] = tours[d]) -> None:
-            write_mission(fld, tour, tmp, altitude_m=args.altitude, firmware=args.firmware)
+        def write_to(tmp: Path, tour: tuple[int, ...] = tours[d], built: Any = missions[d]) -> None:
+            write_mission(fld, tour, tmp, altitude_m=args.altitude, firmware=args.firmware,
+                          mission=built)  # fmt: skip
 
         what = f" (drone {d + 1}, take-off {start_s[d]:.0f} s)"
         jobs.append(OutputJob(target, path.suffix, write_to, what))

@@ -67,7 +67,7 @@ def run_plan_command(args: argparse.Namespace) -> int:
     check_formats(args.out, PLAN_FORMATS, geo=geo, tiles=args.tiles)
     if args.report is not None and not geo:
         raise ValueError("--report: the coverage report needs a field read from a boundary file")
-    if args.drones > 1 and (args.report is not None or args.png is not None):
+    if args.drones > 1 and args.png is not None:
         raise ValueError("--drones: a fleet plan is written by --out (.json, .html, missions)")
     if args.drones == 1 and args.separation is not None:
         raise ValueError("--separation needs --drones K with K >= 2")

@@ -1,8 +1,9 @@
-"""A fleet of K drones from one station: the min-max split, moves, the stagger, the planner.
+"""A fleet of K drones from one station: the min-max split, moves, launch times, the planner.
 
 Rooms: :mod:`~planners.fleet.split` (the exact min-max split of one order into K missions),
-:mod:`~planners.fleet.moves` (inter-route relocations), :mod:`~planners.fleet.schedule` (the
-take-off stagger, conflict-free by :func:`agri_gym.score_fleet`) and
+:mod:`~planners.fleet.moves` (inter-route relocations), :mod:`~planners.fleet.reserve` (every
+sortie's launch time, conflict-free by construction, proved by :func:`agri_gym.score_fleet`),
+:mod:`~planners.fleet.schedule` (the whole-drone take-off stagger, its fallback) and
 :mod:`~planners.fleet.planner` (any planner made to plan K missions: ``planners.make(name,
 n_drones=K)``).
 """
@@ -19,6 +20,7 @@ from planners.fleet.planner import (
     open_field,
     plan_from_pieces,
 )
+from planners.fleet.reserve import Reservation, reserve_plan
 from planners.fleet.schedule import stagger
 from planners.fleet.split import (
     FleetSplit,
@@ -33,6 +35,7 @@ __all__ = [
     "FleetPlanner",
     "FleetSplit",
     "MoveStats",
+    "Reservation",
     "check_drones",
     "check_fleet",
     "check_giant_order",
@@ -43,5 +46,6 @@ __all__ = [
     "open_field",
     "piece_mission",
     "plan_from_pieces",
+    "reserve_plan",
     "stagger",
 ]

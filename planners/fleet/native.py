@@ -188,6 +188,7 @@ def _result(setup: FleetSetup, name: str, plan: FleetPlan, info: dict[str, Any])
         info,
         tours=plan.tours,
         start_s=plan.start_s,
+        launches_s=plan.launches_s,
     )
 
 

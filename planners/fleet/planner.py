@@ -9,10 +9,13 @@ battery lifted (a giant tour; it gets :data:`GIANT_SHARE` of the budget), then
    sorties, the longest mission as short as possible (exact for the order);
 2. :func:`~planners.fleet.moves.improve_pieces` relocates targets between drones while that
    lowers the makespan;
-3. :func:`~planners.fleet.schedule.stagger` picks the take-off times so that no two drones come
-   within the separation (checked by :func:`agri_gym.score_fleet`), drones taking off in piece
-   order, and in reverse (the farthest piece first);
-4. the split is redone with the piece-order offsets (a later drone gets a shorter piece) and
+3. :func:`~planners.fleet.reserve.reserve_plan` gives every sortie a launch time: when its drone
+   is refilled, or later where its flight would come within the separation of a sortie
+   launched before it (conflict-free by construction, proved by :func:`agri_gym.score_fleet`),
+   with the drones in piece order and in reverse; only where that fails (the scorer's floats
+   disagree) :func:`~planners.fleet.schedule.stagger` picks whole-drone take-off times instead,
+   in piece order and in reverse (the farthest piece first), and
+4. the split is redone with the stagger's offsets (a later drone gets a shorter piece) and
    staggered again;
 5. all of it again on the reversed giant order; the conflict-free plan with the smallest
    scored makespan is kept.
@@ -44,6 +47,7 @@ from planners.fleet.quick_split import (
     quick_split,
     split_estimate_s,
 )
+from planners.fleet.reserve import reserve_plan
 from planners.fleet.schedule import ScoringClock, stagger_plan
 from planners.fleet.split import FleetSplit, check_drones, minmax_split, piece_mission
 
@@ -59,8 +63,12 @@ __all__ = [
     "stagger_reserve_s",
 ]
 
-#: Share of the budget the wrapped planner gets for the giant tour.
-GIANT_SHARE = 0.4
+#: Share of the budget the wrapped planner gets for the giant tour. 0.4 while the take-off stagger
+#: needed dozens of scorings; with the launches reserved sortie by sortie (one scoring) qubo's
+#: 3-drone makespan at 30 s went 5,657 -> 5,549 s (50 ha), 1,954 -> 1,940 s (20 ha), 10 ha
+#: K = 2 1,376 -> 1,349 s at 0.6, and 5,600 / 2,003 / 1,373 s at 0.75 (the split, the moves
+#: and the reversed giant order starved).
+GIANT_SHARE = 0.6
 #: The least share of the budget the giant tour gets when the later steps need the rest.
 MIN_GIANT_SHARE = 0.15
 #: Share of what is left that the inter-route moves get (the stagger has the rest).
@@ -80,12 +88,14 @@ class FleetPlan:
         start_s: each drone's take-off time.
         score: the plan's :class:`agri_gym.FleetScore` (conflicts listed, never raised).
         info: what each step did (the split's makespan, the moves, the stagger).
+        launches_s: each drone's launch time of each sortie (empty: none, the stagger alone).
     """
 
     tours: tuple[tuple[int, ...], ...]
     start_s: tuple[float, ...]
     score: FleetScore
     info: dict[str, Any]
+    launches_s: tuple[tuple[float, ...], ...] = ()
 
 
 def check_fleet(n_drones: object, fleet: object) -> FleetSpec:
@@ -208,7 +218,7 @@ def fleet_plan_from_order(
             info.setdefault("moves", f"skipped: over {MOVES_MAX_TARGETS} targets")
         for plan in _staggered(field, tours, fleet, deadline, pieces, notes):
             if best is None or _better(plan.score, best.score):
-                best = FleetPlan(plan.tours, plan.start_s, plan.score, info)
+                best = FleetPlan(plan.tours, plan.start_s, plan.score, info, plan.launches_s)
                 info["giant_reversed"] = bool(sense)
                 info["takeoff_order"] = plan.info["takeoff_order"]
     assert best is not None
@@ -216,6 +226,7 @@ def fleet_plan_from_order(
         makespan_s=best.score.makespan_s,
         conflicts=len(best.score.conflicts),
         start_s=list(best.start_s),
+        held_s=float(sum(best.score.holds_s)),
         fallback="; ".join(dict.fromkeys(notes)),
     )
     return best
@@ -272,13 +283,20 @@ def _staggered(
     *,
     resplit: bool = True,
 ) -> list[FleetPlan]:
-    """The tours staggered in piece order (and re-split with the offsets), and in reverse.
+    """The tours' launch times reserved sortie by sortie (:func:`_reserved`), or staggered.
 
-    The re-split and the reversed take-off order run only when the time left holds them
-    (their skips and the stagger's own fallbacks are added to ``notes``).
+    Where no reservation is conflict-free, the tours are staggered in piece order (and
+    re-split with the offsets), and in reverse. The re-split and the reversed take-off order
+    run only when the time left holds them (their skips and the stagger's own fallbacks are
+    added to ``notes``).
     """
     k = len(tours)
-    out = []
+    out: list[FleetPlan] = []
+    if k > 1 and fleet.separation_m > 0:
+        out = _reserved(field, tours, fleet, deadline, notes)
+        if out:
+            return out
+        notes.append("reserved launches met in the scorer's floats: the take-off stagger instead")
     first = stagger_plan(field, tours, fleet, deadline=deadline)
     starts = first.start_s
     out.append(FleetPlan(tours, starts, first.score, {"takeoff_order": "pieces"}))
@@ -310,18 +328,52 @@ def _staggered(
     return out
 
 
+def _reserved(
+    field: Field,
+    tours: tuple[tuple[int, ...], ...],
+    fleet: FleetSpec,
+    deadline: float,
+    notes: list[str],
+) -> list[FleetPlan]:
+    """Every sortie launched once its air is free (:func:`~planners.fleet.reserve.reserve_plan`).
+
+    Drones in piece order and in reverse (the order breaks the ties between drones ready at
+    once); only conflict-free plans are returned (the scorer's proof, in the tours' order).
+    """
+    k = len(tours)
+    out: list[FleetPlan] = []
+    for name, order in (("reserved", list(range(k))), ("reserved, reversed", list(range(k))[::-1])):
+        if (
+            out
+            and time.perf_counter() + 2 * stagger_reserve_s(field, k) / STAGGER_TRIALS > deadline
+        ):
+            notes.append(f"{name} launches skipped")
+            break
+        got = reserve_plan(field, [tours[d] for d in order], fleet, deadline=deadline)
+        where = {d: at for at, d in enumerate(order)}
+        starts = tuple(got.start_s[where[d]] for d in range(k))
+        launches = tuple(got.launches_s[where[d]] for d in range(k))
+        score = got.score
+        if order != sorted(order):
+            score = _rescore(field, tours, fleet, starts, got.score, launches)
+        if not score.conflicts:
+            out.append(FleetPlan(tours, starts, score, {"takeoff_order": name}, launches))
+    return out
+
+
 def _rescore(
     field: Field,
     tours: tuple[tuple[int, ...], ...],
     fleet: FleetSpec,
     starts: tuple[float, ...],
     reversed_score: FleetScore,
+    launches: tuple[tuple[float, ...], ...] | None = None,
 ) -> FleetScore:
     """The score of ``tours`` at ``starts`` (the reversed plan's, drones in the tours' order)."""
     if not reversed_score.valid and reversed_score.conflicts:
         return reversed_score
     spec = dataclasses.replace(fleet, n_drones=len(tours))
-    return score_fleet(field, list(tours), fleet=spec, start_s=starts)
+    return score_fleet(field, list(tours), fleet=spec, start_s=starts, launches_s=launches)
 
 
 class FleetPlanner:
@@ -376,4 +428,5 @@ class FleetPlanner:
             info,
             tours=plan.tours,
             start_s=plan.start_s,
+            launches_s=plan.launches_s,
         )
