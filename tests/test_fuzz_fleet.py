@@ -258,10 +258,20 @@ def _fleet_cases(draw: st.DrawFn) -> tuple[Any, Any, dict[str, Any]]:
                 | ANY,
             )
         )
+    if draw(st.booleans()):  # each sortie's launch time (not before): good, short, or garbage
+        row = st.lists(st.floats(0.0, 500.0), max_size=4)
+        kwargs["launches_s"] = draw(
+            mostly(
+                st.lists(row, min_size=k, max_size=k),
+                st.lists(st.lists(NUMBERS, max_size=3), min_size=k, max_size=k)
+                | st.lists(row, max_size=4)
+                | ANY,
+            )
+        )
     return field, tours, kwargs
 
 
-FLEET_WORDS = ("tour", "fleet", "start_s", "drone", "Field", "separation", "step_s")
+FLEET_WORDS = ("tour", "fleet", "start_s", "launches_s", "drone", "Field", "separation", "step_s")
 
 
 def check_score_fleet(case: tuple[Any, Any, dict[str, Any]]) -> str:
@@ -272,7 +282,8 @@ def check_score_fleet(case: tuple[Any, Any, dict[str, Any]]) -> str:
         return refused(exc, *FLEET_WORDS)
     assert isinstance(score, FleetScore) and isinstance(field, Field)
     assert score.valid == (not score.problems)
-    assert len(score.drones) == len(tours) == len(score.waits_s)
+    assert len(score.drones) == len(tours) == len(score.waits_s) == len(score.holds_s)
+    assert all(h >= 0 and math.isfinite(h) for h in score.holds_s)
     assert score.makespan_s >= 0 and not math.isnan(score.makespan_s)
     assert not (score.conflicts and score.valid)
     if score.valid:
@@ -287,7 +298,8 @@ def check_score_fleet(case: tuple[Any, Any, dict[str, Any]]) -> str:
 
 @pytest.mark.parametrize("depth", DEPTHS)
 def test_fuzz_score_fleet(depth: str) -> None:
-    """score_fleet(field, tours, fleet=, start_s=): shares good and bad, fleets, staggers."""
+    """score_fleet(field, tours, fleet=, start_s=, launches_s=): shares good and bad, fleets,
+    staggers and launch times."""
     tally = fuzz(depth, "score_fleet", _fleet_cases(), check_score_fleet)
     assert tally["valid"] and tally["reported"] and tally["ValueError"]
 
