@@ -13,6 +13,7 @@ import planners
 from agri_gym import DroneSpec, Field, score_tour
 from agri_gym.env import AgriSprayEnv
 from agri_gym.generators import realistic_field
+from planners.missions.splitting import split
 from planners.rl import DEFAULT_WEIGHTS, RLPlanner, load_model, policy_class, warm_start
 from planners.rl.policy import PHYSICS_WEIGHTS
 
@@ -84,6 +85,24 @@ def test_physics_policy_uses_the_budget(physics_weights: Path) -> None:
     assert score.valid and result.info["rollouts"] >= 2
     assert score.mission_time_s <= once + 1e-9
     assert result.wall_time_s <= 3.0 * 1.1
+
+
+def test_the_default_keeps_the_faster_of_the_policys_sorties_and_the_exact_split(
+    physics_weights: Path,
+) -> None:
+    for seed in (0, 1, 2):
+        field = _mission_field(8, seed=seed)
+        alone = planners.make("rl-policy", weights=physics_weights).plan(field, seed=0)
+        result = planners.make("rl", weights=physics_weights).plan(field, seed=0)
+        own = score_tour(field, alone.tour)
+        score = score_tour(field, result.tour)
+        assert own.valid and score.valid, (own.problems, score.problems)
+        order = [field.start, *(c for c in alone.tour[1:] if c != field.start)]
+        again = score_tour(field, split(field, order)).mission_time_s
+        # the same rollout (greedy, no budget): its own returns or the exact split, the faster
+        assert score.mission_time_s == pytest.approx(min(own.mission_time_s, again), rel=1e-12)
+        assert result.info["resplit"] == int(again < own.mission_time_s)
+        assert "resplit" not in alone.info or alone.info["resplit"] == 0
 
 
 def test_an_untrained_physics_warns_or_raises() -> None:

@@ -22,6 +22,7 @@ from agri_gym.field import Field
 from agri_gym.tour import score_tour
 from planners.base import PlanResult, Stopwatch, check_polish
 from planners.missions.route_first import route_first_split_second
+from planners.missions.splitting import split, split_time_s
 from planners.rl.policy import (
     PHYSICS_WEIGHTS,
     check_device,
@@ -174,14 +175,22 @@ class RLPlanner:
     def _plan_physics(
         self, model: Any, field: Field, seed: int | None, limit: float | None, watch: Stopwatch
     ) -> tuple[tuple[int, ...], dict[str, Any]]:
-        """A physics policy in the env: greedy, then sampled rollouts while the budget lasts."""
+        """A physics policy in the env: greedy, then sampled rollouts while the budget lasts.
+
+        With the default polish each rollout's visiting order is also cut into sorties by the
+        exact split (:func:`planners.missions.splitting.split`, the scorer's times), kept where
+        that flies the mission faster than the policy's own returns (``info["resplit"]``: how
+        many were).
+        """
         deadline = None if limit is None else watch.started + 0.95 * limit
         t0 = time.perf_counter()
         tour, extra = physics_rollout(model, field, deadline=deadline, threads=self.threads)
+        resplit = [0]
         if deadline is None or extra["appended_after_deadline"] or not tour:
-            return tour, {**extra, "rollouts": 1, "best": "greedy"}
+            best, _ = self._resplit(field, tour, deadline, resplit)
+            return best, {**extra, "rollouts": 1, "best": "greedy", "resplit": resplit[0]}
         need = time.perf_counter() - t0
-        best, best_s = tour, score_tour(field, tour).mission_time_s
+        best, best_s = self._resplit(field, tour, deadline, resplit)
         label, rollouts = "greedy", 1
         rng = np.random.default_rng(seed)
         while time.perf_counter() + 1.2 * need <= deadline:
@@ -196,11 +205,33 @@ class RLPlanner:
             rollouts += 1
             if info["appended_after_deadline"] or not cand:
                 break
-            value = score_tour(field, cand).mission_time_s
+            cand, value = self._resplit(field, cand, deadline, resplit)
             if value < best_s:
                 best, best_s = cand, value
                 label = f"sampled (T={SAMPLE_TEMPERATURE}), rollout {rollouts}"
-        return best, {**extra, "rollouts": rollouts, "best": label}
+        return best, {**extra, "rollouts": rollouts, "best": label, "resplit": resplit[0]}
+
+    def _resplit(
+        self, field: Field, tour: tuple[int, ...], deadline: float | None, count: list[int]
+    ) -> tuple[tuple[int, ...], float]:
+        """A rollout and its mission time, or its order re-split where that is faster."""
+        own = score_tour(field, tour).mission_time_s if tour else float("inf")
+        if self.polish is None or not tour or not field.drone.limited:
+            return tour, own
+        order = [field.start, *(int(c) for c in tour[1:] if c != field.start)]
+        if len(order) != field.n_targets or (
+            deadline is not None and time.perf_counter() + split_time_s(field, "time") > deadline
+        ):
+            return tour, own
+        try:
+            again = split(field, order, deadline=deadline)
+        except ValueError:  # no split of this order fits the limits: the policy's own stands
+            return tour, own
+        score = score_tour(field, again)
+        if score.valid and score.mission_time_s < own:
+            count[0] += 1
+            return again, score.mission_time_s
+        return tour, own
 
     def _plan_big(
         self,
