@@ -346,11 +346,12 @@ def _conflicts(
     times = np.arange(0.0, makespan + step, step)
     xy = np.full((len(cells), times.size, 2), np.nan)  # NaN: on the ground
     for d, tour in enumerate(cells):
-        if len(_sorties(field, tour)) != len(takeoffs[d]):
+        paths = sortie_paths(field, tour)
+        if len(paths) != len(takeoffs[d]):
             # a malformed tour (one not from the station: the deep fuzz run's finding) whose
             # cuts do not line up with the schedule's sorties; score_tour reports it above
             continue
-        for k, points in enumerate(sortie_paths(field, tour)):
+        for k, points in enumerate(paths):
             t0, t1 = takeoffs[d][k], landings[d][k]
             inside = (times >= t0) & (times <= t1)
             xy[d, inside] = path_positions(points, drone, times[inside] - t0)
