@@ -43,6 +43,7 @@ __all__ = [
     "MassGrid",
     "SortieEnergies",
     "battery_j",
+    "build_units",
     "cruise_energy_j_per_m",
     "estimated_build_s",
     "least_power_w",
@@ -54,11 +55,13 @@ __all__ = [
 
 #: Degree of the Chebyshev interpolants in mass (error ~1e-13 relative on the T40's 50-90 kg).
 MASS_DEGREE = 12
-#: Seconds per target a stop-and-turn :class:`SortieEnergies` takes to build before one is
-#: measured (about 1.2 ms on a quiet core and 5.5 ms on a busy one at 1,400-1,700 targets; 1.5 ms
-#: here made the first energy re-split of a process on a busy core overrun its budget: 2.6 ms
-#: measured at 992 targets).
-BUILD_S_PER_TARGET = 3e-3
+#: Seconds per work unit (:func:`build_units`: a target, plus its straight runs) a stop-and-turn
+#: :class:`SortieEnergies` takes to build before one is measured: 0.5-0.9 ms measured on a
+#: shared core (1,280 targets: a greedy order, 1,550 units, 0.84 s; a swath tour, 4,080 units,
+#: 3.7 s). A rate per target could not see the order: the swath tour took 2.9 ms a target.
+BUILD_S_PER_TARGET = 1e-3
+#: A straight run of ``L`` targets costs ``L^3 / RUN_UNITS_DIVISOR`` units (:func:`build_units`).
+RUN_UNITS_DIVISOR = 500.0
 #: Targets below which a build is too short to measure the rate from.
 _MEASURE_FROM = 200
 #: The last measured rate (seconds per target), updated by every large stop-and-turn build (the
@@ -244,7 +247,7 @@ class SortieEnergies:
             t0 = time.perf_counter()
             self._stop_and_turn(field, body)
             if m >= _MEASURE_FROM:
-                _measured_rate[0] = (time.perf_counter() - t0) / m
+                _measured_rate[0] = (time.perf_counter() - t0) / build_units(field, arr)
 
     # ---------------------------------------------------------------- masses and the band
     def _w(self, mass: float | np.ndarray) -> np.ndarray:
@@ -513,16 +516,52 @@ class SortieEnergies:
         self.same_run = self._pieces_energy(pieces, masses) if pieces else np.zeros(0)
 
 
-def estimated_build_s(field: Field) -> float:
+def build_units(field: Field, order: np.ndarray | Sequence[int]) -> float:
+    """The work of building :class:`SortieEnergies` for ``order`` (the start first), in units.
+
+    One per target (its out-leg, leg home and order leg), plus ``L^3 / 500`` for each straight
+    run of ``L`` targets (the sorties inside a run are priced on their own polylines, ``~L^3 / 6``
+    segments, but in one vectorised pass): fitted to builds of greedy, serpentine and swath
+    orders of 664 and 1,280 targets on a shared core (a swath tour of 1,280 targets, runs of up to
+    40, took 2-3.5x a greedy order's 0.84 s). Runs are found from the targets' grid steps (a
+    leg's direction in cells), without the polyline: an estimate, exact where no leg detours.
+    """
+    arr = np.asarray(order, dtype=np.int64)
+    n = float(max(arr.size - 1, 0))
+    if arr.size < 3:
+        return n
+    r, c = np.divmod(arr[1:], field.cols)
+    dr, dc = np.diff(r), np.diff(c)
+    g = np.maximum(np.gcd(dr, dc), 1)
+    step = (dr // g) * (2 * field.cols + 1) + dc // g
+    new_run = np.concatenate([[True], step[1:] != step[:-1]])
+    # targets per run: a run of k legs in one direction strings k + 1 targets
+    legs = np.diff(np.concatenate([np.flatnonzero(new_run), [step.size]])).astype(float)
+    length = legs + 1.0
+    return n + float((length**3).sum()) / RUN_UNITS_DIVISOR
+
+
+def estimated_build_s(
+    field: Field, n_targets: int | None = None, order: np.ndarray | Sequence[int] | None = None
+) -> float:
     """Seconds a :class:`SortieEnergies` of ``field`` is expected to take to build.
 
-    Near zero under ``"paper"``; under ``"stop-and-turn"`` the target count times the rate of
-    the last large build in this process (:data:`BUILD_S_PER_TARGET` before one), x 1.25.
-    Planners keep this much of their budget for it.
+    Near zero under ``"paper"``; under ``"stop-and-turn"`` the work (:func:`build_units` of
+    ``order``; without one, ``n_targets`` units and as many again for runs of a few targets)
+    times the rate of the last large build in this process (:data:`BUILD_S_PER_TARGET` before
+    one), x 1.25. Planners keep this much of their budget for it.
+
+    Args:
+        field: the field (its drone's motion model).
+        n_targets: the targets of the order to price (its start included); ``None``: every
+            target of ``field`` (an order of part of a mission is cheaper to build).
+        order: the order to price (the start first), if known: its runs are counted.
     """
+    n = field.n_targets if n_targets is None else int(n_targets)
     if not field.drone.has_energy_model or field.drone.motion == "paper":
-        return 1e-6 * field.n_targets
-    return 1.25 * _measured_rate[0] * field.n_targets
+        return 1e-6 * n
+    units = build_units(field, order) if order is not None else 2.0 * n
+    return 1.25 * _measured_rate[0] * units
 
 
 def battery_j(drone: DroneSpec) -> float:

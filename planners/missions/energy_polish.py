@@ -7,6 +7,9 @@ budget), then :func:`polish_for_energy`
 1. re-splits the mission's visiting order with :func:`planners.split` ``(objective="energy")``:
    the split of least energy under the tank and the battery (exact, the sortie energies of
    :class:`agri_gym.energy_costs.SortieEnergies`), never more than the planner's own split;
+   where that would not end in the time left (its estimate sees the order's targets, its
+   straight runs and its window), :func:`resplit_in_parts` re-splits runs of the mission's own
+   sorties, each exactly, while the time lasts (anytime: never more energy, always valid);
 2. polishes every sortie by its payload: 2-opt reversals inside the sortie, screened by the
    cruise proxy (each leg's distance at the mass on board) and accepted only on the exact
    energy (:func:`agri_gym.energy_costs.sorties_energy_j`); spraying the heavy cells near the
@@ -29,7 +32,15 @@ from agri_gym.energy_costs import cruise_energy_j_per_m, sorties_energy_j
 from agri_gym.field import Field
 from agri_gym.tour import score_tour
 from planners.base import Planner, PlanResult
-from planners.missions.splitting import check_objective, split, split_report, split_time_s
+from planners.missions.splitting import (
+    check_objective,
+    energy_window,
+    resplit_time_s,
+    split,
+    split_part,
+    split_report,
+    split_time_s,
+)
 
 __all__ = ["ENERGY_RESERVE", "EnergyObjective", "polish_for_energy", "tour_sorties"]
 
@@ -43,6 +54,9 @@ MIN_INNER = 0.3
 POLISH_S_PER_CELL3 = 1e-7
 #: Candidate reversals per sortie priced exactly after the proxy's screening.
 EXACT_CANDIDATES = 16
+#: Part of the time left that one part of an anytime re-split may be expected to take (its
+#: estimate's error is measured within +-30 % on a shared core).
+PART_SHARE = 0.8
 
 
 def tour_sorties(field: Field, tour: tuple[int, ...] | list[int]) -> list[list[int]]:
@@ -101,6 +115,78 @@ def _improve_sortie(field: Field, cells: list[int], energy_j: float) -> tuple[li
     return cells, energy_j
 
 
+def _part_window(field: Field, order: list[int], window: int, left_s: float) -> int | None:
+    """The window a re-split of ``order`` can use within ``left_s`` (``None``: none).
+
+    ``window`` itself if it fits; else the largest smaller window whose table fits (the build
+    and the pass do not shrink with it); ``None`` if not even a window of one target fits.
+    """
+    if resplit_time_s(field, order, window) <= left_s:
+        return window
+    fixed = resplit_time_s(field, order, 1)
+    if fixed > left_s:
+        return None
+    per_entry = (resplit_time_s(field, order, 2) - fixed) or 1e-12
+    return max(1, min(window - 1, 1 + int((left_s - fixed) / per_entry)))
+
+
+def resplit_in_parts(
+    field: Field, sorties: list[list[int]], *, deadline: float
+) -> tuple[list[list[int]], str]:
+    """The anytime re-split: runs of consecutive sorties re-split for energy, each on its own.
+
+    Used where the whole order's re-split would not end by ``deadline``. From the first sortie
+    on, the longest run of sorties whose re-split (:func:`planners.missions.splitting.
+    split_part`, exact over the run) is expected to fit :data:`PART_SHARE` of the time left is
+    re-split, and the next, until none fits; a sortie too long for the time left even alone is
+    split within a smaller window (:func:`planners.missions.splitting.resplit_time_s`). A run's
+    new sorties replace its old ones only where they use less energy (priced exactly), so the
+    result is valid (the tank and both batteries hold per sortie) and never uses more energy.
+
+    Args:
+        field: a field whose drone has a power model.
+        sorties: a mission's sorties (each a list of cells, the start not among them), in order.
+        deadline: ``time.perf_counter()`` value by which to end.
+
+    Returns:
+        ``(sorties, how)``: the new sorties and what ran (``"parts: ..."``, or ``"skipped: no
+        time left"`` where not even one sortie's re-split fits).
+    """
+    out: list[list[int]] = []
+    k, parts, narrowed = 0, 0, 0
+    full = energy_window(field, [field.start, *(c for s in sorties for c in s)])
+    while k < len(sorties):
+        left = PART_SHARE * (deadline - time.perf_counter())
+        stop, run = k, [field.start]
+        while stop < len(sorties):
+            longer = run + sorties[stop]
+            if resplit_time_s(field, longer, min(full, len(longer) - 1)) > left:
+                break
+            run, stop = longer, stop + 1
+        window: int | None = min(full, len(run) - 1)
+        if stop == k:  # not even this sortie alone at its window: a smaller one
+            stop, run = k + 1, [field.start, *sorties[k]]
+            window = _part_window(field, run, min(full, len(run) - 1), left)
+            if window is None:
+                break
+            narrowed += 1
+        old = sorties[k:stop]
+        try:
+            new = split_part(field, run[1:], first=k == 0, window=window)
+        except ValueError:  # the window left no split: keep the run as it is
+            new = old
+        better = new is not old
+        better = better and sorties_energy_j(field, new).sum() < sorties_energy_j(field, old).sum()
+        out += new if better else old
+        parts, k = parts + 1, stop
+    covered = k
+    out += sorties[k:]
+    if parts == 0:
+        return out, "skipped: no time left"
+    how = f"parts: {covered} of {len(sorties)} sorties re-split in {parts} runs"
+    return out, how + (f" ({narrowed} in a smaller window)" if narrowed else "")
+
+
 def polish_for_energy(
     field: Field, tour: tuple[int, ...] | list[int], *, deadline: float
 ) -> tuple[tuple[int, ...], dict[str, Any]]:
@@ -109,22 +195,24 @@ def polish_for_energy(
     Args:
         field: a field whose drone has a power model and a tank or battery.
         tour: a mission of that field (the start first, every target once).
-        deadline: ``time.perf_counter()`` value by which to stop polishing. The re-split is
-            skipped where it is not expected to end by then
-            (:func:`planners.missions.splitting.split_time_s`): ``tour``'s own sorties are
-            polished instead; and it falls back to the time split where its sortie energies
-            would not be built in time (:func:`planners.missions.splitting.split_report`).
+        deadline: ``time.perf_counter()`` value by which to stop polishing. Where the whole
+            order's re-split is not expected to end by then
+            (:func:`planners.missions.splitting.resplit_time_s`), :func:`resplit_in_parts`
+            re-splits ``tour``'s own sorties run by run while the time lasts.
 
     Returns:
-        ``(tour, info)``: the polished mission and what was done (``resplit``: ``"optimal"``, a
-        fallback or ``"skipped: no time left"``; ``energy_j`` before and after the polish,
-        ``reversals`` accepted, ``rounds``).
+        ``(tour, info)``: the polished mission and what was done (``resplit``: ``"optimal"``,
+        ``"parts: ..."`` (the anytime re-split), a fallback of
+        :func:`planners.missions.splitting.split_report` or ``"skipped: no time left"``;
+        ``energy_j`` before and after the polish, ``reversals`` accepted, ``rounds``).
     """
     check_objective("energy", field)
     order = [field.start, *(int(c) for c in list(tour)[1:] if int(c) != field.start)]
-    if time.perf_counter() + split_time_s(field) > deadline:
-        # no time for a re-split: the planner's own mission, as it is
-        best, how = tuple(int(c) for c in tour), "skipped: no time left"
+    expected = resplit_time_s(field, order)
+    if time.perf_counter() + expected > deadline:
+        # no time for the whole order's re-split: its sorties' runs, while the time lasts
+        sorties, how = resplit_in_parts(field, tour_sorties(field, tour), deadline=deadline)
+        best = _flat(field, sorties)
     else:
         best, how = split_report(field, order, objective="energy", deadline=deadline)
     sorties = tour_sorties(field, best)
@@ -150,7 +238,7 @@ def polish_for_energy(
                 changed += 1
         info["reversals"] += changed
         # the re-split's pass and its sortie energies: neither stops at the deadline once begun
-        if changed == 0 or time.perf_counter() + split_time_s(field) >= deadline:
+        if changed == 0 or time.perf_counter() + expected >= deadline:
             break
         order = [field.start, *(c for s in sorties for c in s)]
         resplit = split(field, order, objective="energy", deadline=deadline)

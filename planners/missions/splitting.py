@@ -43,7 +43,11 @@ __all__ = [
     "OBJECTIVES",
     "battery_may_bind",
     "check_objective",
+    "energy_window",
+    "field_window",
+    "resplit_time_s",
     "split",
+    "split_part",
     "split_report",
     "split_time_s",
 ]
@@ -70,24 +74,76 @@ def check_objective(objective: object, field: Field | None = None) -> str:
     return objective
 
 
-#: Seconds per target of the split's own pass (its sortie times and Bellman), on a busy core.
+#: Seconds per target of the split's own pass (its sortie times and Bellman), on a busy core,
+#: before one is measured (0.44-0.73 ms measured on the energy benchmark's fields, 664-1,671
+#: targets, a shared core).
 SPLIT_S_PER_TARGET = 6e-4
+#: Seconds per entry of the sortie energy table (targets x window) before one is measured
+#: (about 4e-7 on the same fields: 0.08-0.17 s for windows of 132-550 targets).
+TABLE_S_PER_ENTRY = 6e-7
+#: Orders shorter than this are too quick to measure a rate from.
+_MEASURE_FROM = 200
+#: The last measured rates of the pass (per target: the sortie times' build and Bellman) and of
+#: the table (per entry).
+_rates = {"pass": SPLIT_S_PER_TARGET, "table": TABLE_S_PER_ENTRY, "costs": 0.0}
 
 
 def split_time_s(field: Field, objective: str = "energy") -> float:
     """Seconds a split of ``field`` is expected to take: its pass and its sortie energies.
 
-    :data:`SPLIT_S_PER_TARGET` per target, plus :func:`agri_gym.energy_costs.estimated_build_s`
-    (the sortie energy table) for ``objective="energy"``, and for ``"time"`` where the battery in
-    Wh may bind (a full tank sprayed cell to cell at cruise would use over half of
-    ``battery_wh``); planners keep this much of their budget for the split.
+    The pass (per target, the last measured rate x 1.25), plus the sortie energies' build and
+    table (:func:`resplit_time_s` at :func:`field_window`) for ``objective="energy"``, and for
+    ``"time"`` where the battery in Wh may bind (a full tank sprayed cell to cell at cruise
+    would use over half of ``battery_wh``); planners keep this much of their budget for the split.
     """
     check_field(field)
     drone = field.drone
-    pass_s = SPLIT_S_PER_TARGET * field.n_targets
+    pass_s = 1.25 * _rates["pass"] * field.n_targets
     if not drone.has_energy_model or (objective == "time" and not battery_may_bind(field)):
         return pass_s
-    return pass_s + estimated_build_s(field)
+    units = 1.25 * (_rates["pass"] + _rates["table"] * field_window(field)) * field.n_targets
+    return units + estimated_build_s(field)
+
+
+def field_window(field: Field) -> int:
+    """A bound on :func:`energy_window` of any order of ``field`` (no order needed).
+
+    The tank holds at most ``tank / least dose`` targets, and consecutive targets are at least a
+    cell width apart, so the battery's reach bounds a sortie too.
+    """
+    drone = field.drone
+    n = max(field.n_targets - 1, 1)
+    dose = field.target_dose_l
+    least = float(dose.min()) if dose.size else 0.0
+    window = float(n)
+    if drone.tank_l is not None and least > 0.0:
+        window = min(window, drone.tank_l * (1 + LIMIT_RTOL) / least)
+    if drone.battery_wh is not None and drone.has_energy_model:
+        most_m = battery_j(drone) * drone.speed_mps / least_power_w(field)
+        window = min(window, most_m / field.cell_width_m + 1.0)
+    return max(1, min(n, int(window)))
+
+
+def resplit_time_s(
+    field: Field, order: Sequence[int] | np.ndarray, window: int | None = None
+) -> float:
+    """Seconds an energy split of ``order`` (the start first) is expected to take.
+
+    Its three parts, each at the rate last measured in this process (x 1.25): the sortie
+    energies' build (:func:`agri_gym.energy_costs.estimated_build_s` of the order: its targets
+    and its straight runs), their table (per target x ``window``) and the Bellman pass (per
+    target). :func:`split_time_s` is the whole field's before any order is known.
+
+    Args:
+        field: the field (its drone's motion model).
+        order: the start, then the targets to split, in order (a whole mission's or a part's).
+        window: the most targets one sortie may hold; ``None``: :func:`energy_window`.
+    """
+    arr = np.asarray(order, dtype=np.int64)
+    n = int(arr.size)
+    reach = energy_window(field, arr) if window is None else max(int(window), 1)
+    spread = 1.25 * (_rates["pass"] * n + _rates["table"] * n * reach)
+    return spread + estimated_build_s(field, n, order=arr)
 
 
 def battery_may_bind(field: Field) -> bool:
@@ -122,30 +178,40 @@ def _check_order(field: Field, order: Sequence[int]) -> np.ndarray:
     return arr
 
 
-def _energy_window(field: Field, sortie: SortieEnergies, tank: float) -> int:
-    """The most targets one sortie can hold: by the tank, and by the battery's reach.
+def energy_window(field: Field, order: Sequence[int] | np.ndarray) -> int:
+    """The most targets one sortie of ``order`` (the start first) can hold: tank and battery.
 
-    Every metre costs at least ``least_power_w / V`` joules, so no sortie's legs between its
-    targets are longer than ``battery * V / least_power_w``.
+    By the tank (the most consecutive doses that fit it) and by the battery's reach: every metre
+    costs at least ``least_power_w / V`` joules, so no sortie's legs between its targets are
+    longer than ``battery * V / least_power_w``. O(n), no sortie energies needed.
     """
-    m = sortie.m
-    k = np.arange(m + 1)
-    reach = np.searchsorted(sortie.D, sortie.D + tank, side="right") - 1
-    window = int((reach - k).max(initial=1))
     drone = field.drone
-    if drone.battery_wh is not None:
+    body = np.asarray(order, dtype=np.int64)[1:]
+    m = body.size
+    if m == 0:
+        return 1
+    tank = np.inf if drone.tank_l is None else drone.tank_l * (1 + LIMIT_RTOL)
+    dose = np.concatenate([[0.0], np.cumsum(field.target_dose_l[field.target_position[body]])])
+    reach = np.searchsorted(dose, dose + tank, side="right") - 1
+    window = int((reach - np.arange(m + 1)).max(initial=1))
+    if drone.battery_wh is not None and drone.has_energy_model and m > 1:
         most_m = battery_j(drone) * drone.speed_mps / least_power_w(field)
+        prefix = np.concatenate([[0.0, 0.0], np.cumsum(field.leg_distances_m(body[:-1], body[1:]))])
         i = np.arange(1, m + 1)
-        # sortie.prefix[j] - sortie.prefix[i]: the legs o_i .. o_j
-        far = np.searchsorted(sortie.prefix, sortie.prefix[i] + most_m, side="right")
+        # prefix[j] - prefix[i]: the legs o_i .. o_j
+        far = np.searchsorted(prefix, prefix[i] + most_m, side="right")
         window = min(window, int((far - i).max(initial=1)))
     return max(1, min(window, m))
 
 
-def _energy_table(field: Field, arr: np.ndarray, tank: float) -> np.ndarray:
-    """``E[i, d]``: the energy of sortie ``o_i .. o_{i+d}`` for every ``d`` a sortie can reach."""
+def _energy_table(field: Field, arr: np.ndarray, window: int) -> np.ndarray:
+    """``E[i, d]``: the energy of sortie ``o_i .. o_{i+d}`` for every ``d < window``."""
     priced = SortieEnergies(field, arr)
-    return priced.table(_energy_window(field, priced, tank))
+    t0 = time.perf_counter()
+    out = priced.table(window)
+    if arr.size >= _MEASURE_FROM:
+        _rates["table"] = (time.perf_counter() - t0) / (arr.size * window)
+    return out
 
 
 def _bellman(
@@ -156,19 +222,25 @@ def _bellman(
     energies: np.ndarray | None,
     by_energy: bool,
     most_w: float,
+    window: int | None = None,
+    first: bool = True,
 ) -> np.ndarray | None:
     """``came_from`` of the best split (``None`` if none fits), Bellman over the positions.
 
     ``energies`` (the sortie energy table) prices and limits the sorties by ``battery_wh``;
     without it, a positive ``most_w`` keeps only sorties whose time at that power fits the
     battery (a sufficient check), and ``most_w = 0`` ignores the battery in Wh (the relaxation).
+    ``window`` caps the targets of a sortie; ``first=False``: the order's first sortie is not the
+    mission's, so it does not carry the start's own dose.
     """
+    t0 = time.perf_counter()
     drone = field.drone
     m = arr.size - 1
     pos = field.target_position
     dose = field.target_dose_l[pos[arr]]
     dose_prefix = np.concatenate([[0.0], np.cumsum(dose[1:])])  # o_1 .. o_k
-    start_dose = float(dose[0])
+    start_dose = float(dose[0]) if first else 0.0
+    cap = m if window is None else max(1, int(window))
     tank = np.inf if drone.tank_l is None else drone.tank_l * (1 + LIMIT_RTOL)
     battery = np.inf if drone.battery_s is None else drone.battery_s * (1 + LIMIT_RTOL)
     energy_cap = battery_j(drone) if drone.has_energy_model else np.inf
@@ -183,8 +255,7 @@ def _bellman(
         j = np.arange(i, i + n_fit)
         if j.size and np.isfinite(battery):
             j = j[: int(np.searchsorted(sortie.distance_lower_bound(i, j), battery, "right"))]
-        if energies is not None:
-            j = j[: energies.shape[1]]
+        j = j[:cap] if energies is None else j[: min(cap, energies.shape[1])]
         if j.size == 0:
             continue
         t = sortie.times(i, j)
@@ -201,20 +272,35 @@ def _bellman(
         better = ok & (cand < best[j])
         best[j[better]] = cand[better]
         came_from[j[better]] = i
+    if m >= _MEASURE_FROM:
+        _rates["pass"] = (time.perf_counter() - t0) / m + _rates["costs"]
     return came_from if np.isfinite(best[m]) else None
 
 
-def _flat_tour(field: Field, arr: np.ndarray, came_from: np.ndarray) -> tuple[int, ...]:
+def _sortie_costs(field: Field, arr: np.ndarray) -> SortieCosts:
+    """:class:`agri_gym.costs.SortieCosts` of ``arr``, its build's rate kept for the estimates."""
+    t0 = time.perf_counter()
+    out = SortieCosts(field, arr)
+    if arr.size >= _MEASURE_FROM:
+        _rates["costs"] = (time.perf_counter() - t0) / arr.size
+    return out
+
+
+def _sorties(arr: np.ndarray, came_from: np.ndarray) -> list[list[int]]:
+    """The sorties of the split ``came_from`` of ``arr``, in order."""
     cuts: list[tuple[int, int]] = []
     end = arr.size - 1
     while end > 0:
         begin = int(came_from[end])
         cuts.append((begin, end))
         end = begin - 1
+    return [[int(c) for c in arr[begin : end + 1]] for begin, end in reversed(cuts)]
+
+
+def _flat_tour(field: Field, arr: np.ndarray, came_from: np.ndarray) -> tuple[int, ...]:
     tour = [field.start]
-    for begin, end in reversed(cuts):
-        tour.extend(int(c) for c in arr[begin : end + 1])
-        tour.append(field.start)
+    for sortie in _sorties(arr, came_from):
+        tour += [*sortie, field.start]
     return tuple(tour)
 
 
@@ -240,6 +326,7 @@ def split(
     *,
     objective: str = "time",
     deadline: float | None = None,
+    window: int | None = None,
 ) -> tuple[int, ...]:
     """The optimal split of ``order`` into sorties, as a flat tour ending at the start.
 
@@ -252,6 +339,9 @@ def split(
         deadline: a ``time.perf_counter()`` value, or ``None`` (no deadline); see
             :func:`split_report` for what the split does when it cannot price the sortie
             energies by then.
+        window: ``None``, or the most targets a sortie may hold (a positive int): the split of
+            a limited drone is then the least among the splits whose sorties hold at most
+            ``window`` targets (its table and pass cost ~ targets x window).
 
     Returns:
         ``order`` itself when nothing is limited; otherwise the tour with the returns to the
@@ -263,7 +353,7 @@ def split(
         ValueError: a malformed order or objective, or one no split can fly (its first target
             can't share a sortie with the start's own dose, say).
     """
-    return split_report(field, order, objective=objective, deadline=deadline)[0]
+    return split_report(field, order, objective=objective, deadline=deadline, window=window)[0]
 
 
 def split_report(
@@ -272,12 +362,13 @@ def split_report(
     *,
     objective: str = "time",
     deadline: float | None = None,
+    window: int | None = None,
 ) -> tuple[tuple[int, ...], str]:
     """:func:`split` and how it was found: ``(tour, how)``.
 
     ``how`` is ``"optimal"`` (the least mission time or energy), or, where the sortie energy
     table (:class:`agri_gym.energy_costs.SortieEnergies`, seconds at 1,000 targets) would not
-    be built by ``deadline`` (:func:`agri_gym.energy_costs.estimated_build_s`), a fallback that
+    be built and passed by ``deadline`` (:func:`resplit_time_s` of the order), a fallback that
     is still valid: ``"fallback: time split"`` for ``objective="energy"`` (the split of least
     mission time, its energy as flown), ``"fallback: battery by most power"`` for
     ``objective="time"`` (only sorties whose time at :func:`agri_gym.energy_costs.most_power_w`
@@ -291,47 +382,116 @@ def split_report(
         order: as :func:`split`.
         objective: as :func:`split`.
         deadline: as :func:`split`.
+        window: as :func:`split`.
 
     Raises:
-        ValueError: as :func:`split`.
+        ValueError: as :func:`split`, or a ``window`` that is not a positive int.
     """
     arr = _check_order(field, order)
     check_objective(objective, field)
+    cap = _check_window(window)
     drone = field.drone
     if not drone.limited or arr.size == 1:
         plain = tuple(int(c) for c in arr) if not drone.limited else (field.start, field.start)
         return plain, "optimal"
     by_wh = drone.has_energy_model and drone.battery_wh is not None
-    sortie = SortieCosts(field, arr)
+    sortie = _sortie_costs(field, arr)
 
     def late() -> bool:
-        return deadline is not None and time.perf_counter() + estimated_build_s(field) > deadline
+        # the table's build, the table and a pass over it: none stops at the deadline once begun
+        return deadline is not None and time.perf_counter() + resplit_time_s(field, arr) > deadline
 
     def table() -> np.ndarray:
-        tank = np.inf if drone.tank_l is None else drone.tank_l * (1 + LIMIT_RTOL)
-        return _energy_table(field, arr, tank)
+        reach = energy_window(field, arr)
+        return _energy_table(field, arr, reach if cap is None else min(reach, cap))
 
     came: np.ndarray | None
     how = "optimal"
     if objective == "energy":
         if late():
-            tour, _ = split_report(field, order, objective="time", deadline=deadline)
+            tour, _ = split_report(field, order, objective="time", deadline=deadline, window=window)
             return tour, "fallback: time split"
-        came = _bellman(field, arr, sortie, energies=table(), by_energy=True, most_w=0.0)
+        came = _bellman(
+            field, arr, sortie, energies=table(), by_energy=True, most_w=0.0, window=cap
+        )
     else:
-        came = _bellman(field, arr, sortie, energies=None, by_energy=False, most_w=0.0)
+        came = _bellman(field, arr, sortie, energies=None, by_energy=False, most_w=0.0, window=cap)
         if by_wh and came is not None and not _within_battery(field, _flat_tour(field, arr, came)):
             came = None
             if late():
                 how = "fallback: battery by most power"
                 most_w = most_power_w(field)
-                came = _bellman(field, arr, sortie, energies=None, by_energy=False, most_w=most_w)
+                came = _bellman(
+                    field, arr, sortie, energies=None, by_energy=False, most_w=most_w, window=cap
+                )
             if came is None:
                 how = "optimal"
-                came = _bellman(field, arr, sortie, energies=table(), by_energy=False, most_w=0.0)
+                came = _bellman(
+                    field, arr, sortie, energies=table(), by_energy=False, most_w=0.0, window=cap
+                )
     if came is None:
         raise ValueError(
             "split: no split of this order fits the tank and the battery (its first target "
             "cannot share the first sortie with the start's own dose)"
         )
     return _flat_tour(field, arr, came), how
+
+
+def _check_window(window: object) -> int | None:
+    if window is None:
+        return None
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+        raise ValueError(f"split: window must be None or a positive int, got {describe(window)}")
+    return int(window)
+
+
+def split_part(
+    field: Field,
+    cells: Sequence[int],
+    *,
+    first: bool,
+    window: int | None = None,
+) -> list[list[int]]:
+    """The least-energy split of part of a mission: ``cells`` (in order) cut into sorties.
+
+    A mission's energy is the sum of its sorties' and each sortie's depends only on its own
+    cells, so the cells of some of a mission's sorties can be re-split on their own, the
+    others kept; an anytime re-split when the whole order's would not end in time.
+
+    Args:
+        field: a field whose drone has a power model.
+        cells: distinct targets (not the start), in the order they are flown.
+        first: whether these cells begin the mission (their first sortie then also carries the
+            start's own dose).
+        window: as :func:`split`.
+
+    Returns:
+        The sorties, each a list of cells, in order (every cell once).
+
+    Raises:
+        ValueError: repeated cells or the start among them, a bad ``window``, or no split fits.
+    """
+    check_objective("energy", field)
+    cap = _check_window(window)
+    arr = np.concatenate([[field.start], cell_array(as_tour(list(cells)), field.n_cells)])
+    pos = field.target_position
+    if (arr < 0).any() or (pos[arr] < 0).any() or np.unique(arr).size != arr.size:
+        raise ValueError("split_part: cells must be distinct targets other than the start")
+    if arr.size == 1:
+        return []
+    reach = energy_window(field, arr)
+    reach = reach if cap is None else min(reach, cap)
+    energies = _energy_table(field, arr, reach)
+    came = _bellman(
+        field,
+        arr,
+        _sortie_costs(field, arr),
+        energies=energies,
+        by_energy=True,
+        most_w=0.0,
+        window=reach,
+        first=first,
+    )
+    if came is None:
+        raise ValueError("split_part: no split of these cells fits the tank and the battery")
+    return _sorties(arr, came)

@@ -1,0 +1,247 @@
+"""The re-split for energy in any time left (issue 21): a window, parts of a mission."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from conftest import every_split
+from hypothesis import Phase, assume, given, settings
+from hypothesis import strategies as st
+
+from agri_gym import DroneSpec, Field, score_tour
+from agri_gym.energy_costs import build_units, estimated_build_s, sorties_energy_j
+from planners.missions import energy_polish
+from planners.missions.energy_polish import polish_for_energy, resplit_in_parts, tour_sorties
+from planners.missions.splitting import (
+    energy_window,
+    field_window,
+    resplit_time_s,
+    split,
+    split_part,
+)
+
+ARTS = ["S..\n.#.\n...", "..S.\n....\n-#..", "S..#\n.#..", "S....\n....."]
+T40 = DroneSpec.preset("t40")
+
+
+def _t40_field(art: str, motion: str, rate: float, **drone: float | None) -> Field:
+    base = Field.from_ascii(art, cell_width_m=11.0).with_dose(rate)
+    return base.with_drone(dataclasses.replace(T40, motion=motion, **drone))
+
+
+@st.composite
+def small_cases(draw: st.DrawFn) -> tuple[Field, list[int]]:
+    art = draw(st.sampled_from(ARTS))
+    motion = draw(st.sampled_from(["paper", "stop-and-turn"]))
+    rate = draw(st.floats(200.0, 2500.0))
+    tank = draw(st.one_of(st.none(), st.floats(3.0, 40.0)))
+    battery = draw(st.one_of(st.none(), st.floats(8.0, 80.0)))
+    turnaround = draw(st.sampled_from([0.0, 60.0]))
+    try:
+        field = _t40_field(
+            art, motion, rate, tank_l=tank, battery_wh=battery, turnaround_s=turnaround
+        )
+    except ValueError:
+        field = _t40_field(art, motion, 200.0, tank_l=10.0, battery_wh=None)
+    rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
+    others = [int(t) for t in field.targets if t != field.start]
+    return field, [field.start, *(int(c) for c in rng.permutation(others))]
+
+
+def _sorties_of(field: Field, tour: list[int]) -> list[list[int]]:
+    return tour_sorties(field, tour)
+
+
+def _brute_force(field: Field, order: list[int], objective: str, window: int) -> float:
+    """The best valid split of ``order`` whose sorties hold at most ``window`` targets."""
+    best = np.inf
+    for tour in every_split(field, order):
+        sorties = _sorties_of(field, tour)
+        # the first sortie also carries the start itself, as the split counts it
+        if max(len(s) for s in sorties) > window:
+            continue
+        score = score_tour(field, tour)
+        if score.valid:
+            value = score.energy_wh if objective == "energy" else score.mission_time_s
+            best = min(best, float(value))  # type: ignore[arg-type]
+    return best
+
+
+@settings(max_examples=30, deadline=None, phases=[Phase.explicit, Phase.generate])
+@given(small_cases(), st.sampled_from(["energy", "time"]), st.integers(1, 3))
+def test_split_within_a_window_equals_brute_force(
+    case: tuple[Field, list[int]], objective: str, window: int
+) -> None:
+    field, order = case
+    assume(field.drone.limited)  # an unlimited drone's split is its order, no returns
+    expected = _brute_force(field, order, objective, window)
+    if not np.isfinite(expected):
+        with pytest.raises(ValueError, match="no split"):
+            split(field, order, objective=objective, window=window)
+        return
+    tour = split(field, order, objective=objective, window=window)
+    score = score_tour(field, tour)
+    assert score.valid, score.problems
+    assert max(len(s) for s in _sorties_of(field, list(tour))) <= window
+    got = score.energy_wh if objective == "energy" else score.mission_time_s
+    assert got == pytest.approx(expected, rel=1e-9, abs=1e-9)
+
+
+def test_the_window_binds_on_these_orders() -> None:
+    """The window test above is not vacuous: a window of 1 costs energy where the tank holds 3."""
+    field = _t40_field(ARTS[3], "stop-and-turn", 200.0, tank_l=10.0)
+    order = [field.start, *(int(t) for t in field.targets if t != field.start)]
+    assert energy_window(field, order) >= 3
+    free = score_tour(field, split(field, order, objective="energy")).energy_wh
+    narrow = score_tour(field, split(field, order, objective="energy", window=1)).energy_wh
+    assert narrow == pytest.approx(_brute_force(field, order, "energy", 1), rel=1e-9)
+    assert free < narrow  # type: ignore[operator]
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "3"])
+def test_a_bad_window_is_refused(bad: object) -> None:
+    field = _t40_field(ARTS[0], "paper", 200.0, tank_l=10.0)
+    order = [field.start, *(int(t) for t in field.targets if t != field.start)]
+    with pytest.raises(ValueError, match="window"):
+        split(field, order, objective="energy", window=bad)  # type: ignore[arg-type]
+
+
+def _prefix_then(field: Field, part: list[int]) -> Iterator[list[int]]:
+    """Tours: every other target alone in a sortie, then every split of ``part``."""
+    rest = [int(t) for t in field.targets if t != field.start and int(t) not in part]
+    head = [field.start]
+    for cell in rest:
+        head += [cell, field.start]
+    for mask in itertools.product([False, True], repeat=len(part) - 1):
+        tour = list(head)
+        for k, cell in enumerate(part):
+            tour.append(cell)
+            if k < len(part) - 1 and mask[k]:
+                tour.append(field.start)
+        tour.append(field.start)
+        yield tour
+
+
+@pytest.mark.parametrize("motion", ["paper", "stop-and-turn"])
+@pytest.mark.parametrize("seed", range(4))
+def test_split_part_equals_brute_force_inside_a_mission(motion: str, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    field = _t40_field("S.....\n......", motion, 200.0, tank_l=8.0, battery_wh=60.0)
+    others = [int(t) for t in field.targets if t != field.start]
+    part = [int(c) for c in rng.permutation(others)[:6]]
+    best, best_tour = np.inf, None
+    for tour in _prefix_then(field, part):
+        score = score_tour(field, tour)
+        if score.valid and score.energy_wh < best:  # type: ignore[operator]
+            best, best_tour = float(score.energy_wh), tour  # type: ignore[arg-type]
+    assert best_tour is not None
+    sorties = split_part(field, part, first=False)
+    assert [c for s in sorties for c in s] == part
+    rest = [int(t) for t in field.targets if t != field.start and int(t) not in part]
+    tour = [field.start]
+    for sortie in [[c] for c in rest] + sorties:
+        tour += [*sortie, field.start]
+    score = score_tour(field, tour)
+    assert score.valid, score.problems
+    assert score.energy_wh == pytest.approx(best, rel=1e-9)
+    # the whole order from the start: the energy split itself
+    whole = [field.start, *part, *rest]
+    flat = [field.start]
+    for sortie in split_part(field, whole[1:], first=True):
+        flat += [*sortie, field.start]
+    assert score_tour(field, flat).energy_wh == pytest.approx(
+        score_tour(field, split(field, whole, objective="energy")).energy_wh, rel=1e-9
+    )
+
+
+def _mission() -> tuple[Field, tuple[int, ...]]:
+    """A T40 field of 60 targets and a serpentine mission split for time (several sorties)."""
+    art = "S" + "." * 11 + "\n" + ("." * 12 + "\n") * 4
+    field = _t40_field(art, "stop-and-turn", 200.0, tank_l=20.0, battery_wh=400.0)
+    order = [field.start, *sorted(int(t) for t in field.targets if t != field.start)]
+    return field, split(field, order, objective="time")
+
+
+class _FrozenClock:
+    """``time`` for the polish: a clock that does not move (the test decides the time left)."""
+
+    @staticmethod
+    def perf_counter() -> float:
+        return 0.0
+
+
+def _energy(field: Field, tour: tuple[int, ...] | list[int]) -> float:
+    return float(sorties_energy_j(field, tour_sorties(field, tour)).sum())
+
+
+def test_no_time_for_the_whole_resplit_resplits_parts(monkeypatch: pytest.MonkeyPatch) -> None:
+    field, own = _mission()
+    sorties = tour_sorties(field, own)
+    assert len(sorties) >= 4
+    # an estimate of a second per target: the whole order (60 s) does not fit 30 s, runs do
+    monkeypatch.setattr(energy_polish, "time", _FrozenClock)
+    monkeypatch.setattr(energy_polish, "resplit_time_s", lambda f, o, w=None: float(len(o)))
+    tour, info = polish_for_energy(field, own, deadline=30.0)
+    assert info["resplit"].startswith("parts: ")
+    assert f"of {len(sorties)} sorties" in info["resplit"]
+    assert "smaller window" not in info["resplit"]
+    score = score_tour(field, tour)
+    assert score.valid, score.problems
+    assert _energy(field, tour) <= _energy(field, own) * (1 + 1e-12)
+    parts, how = resplit_in_parts(field, sorties, deadline=30.0)
+    assert _energy(field, tour) <= float(sorties_energy_j(field, parts).sum()) * (1 + 1e-12)
+    # the parts saved energy here (the time split's sorties are full; lighter ones cost less)
+    assert float(sorties_energy_j(field, parts).sum()) < _energy(field, own)
+    assert how == info["resplit"]
+
+
+def test_a_sortie_too_long_for_its_window_is_split_in_a_smaller_one(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    field, own = _mission()
+    sorties = tour_sorties(field, own)
+    monkeypatch.setattr(energy_polish, "time", _FrozenClock)
+    # a table of a second per target and window entry: only a window of 2 fits each sortie
+    longest = max(len(s) for s in sorties) + 1
+
+    def estimate(f: Field, o: list[int], w: int | None = None) -> float:
+        return float(len(o) * (w if w is not None else len(o)))
+
+    monkeypatch.setattr(energy_polish, "resplit_time_s", estimate)
+    parts, how = resplit_in_parts(field, sorties, deadline=2.0 * longest / energy_polish.PART_SHARE)
+    assert how.startswith(f"parts: {len(sorties)} of {len(sorties)}")
+    assert "in a smaller window)" in how  # every sortie but a short last one
+    tour = [field.start]
+    for sortie in parts:
+        tour += [*sortie, field.start]
+    assert score_tour(field, tour).valid
+    assert float(sorties_energy_j(field, parts).sum()) <= _energy(field, own) * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("left_s", [0.0, 1e-3, 0.05, 0.3])
+def test_a_resplit_in_a_tiny_time_is_valid_no_worse_and_says_what_ran(left_s: float) -> None:
+    field, own = _mission()
+    tour, info = polish_for_energy(field, own, deadline=time.perf_counter() + left_s)
+    score = score_tour(field, tour)
+    assert score.valid, score.problems
+    assert _energy(field, tour) <= _energy(field, own) * (1 + 1e-12)
+    how = info["resplit"]
+    assert how == "optimal" or how.startswith(("parts: ", "skipped: no time left", "fallback"))
+
+
+def test_the_estimates_see_the_order_and_the_window() -> None:
+    big = _t40_field("S" + "." * 39 + "\n" + ("." * 40 + "\n") * 9, "stop-and-turn", 600.0)
+    others = [int(t) for t in big.targets if t != big.start]
+    rows = [big.start, *sorted(others)]  # straight rows of 40: runs cost more to build
+    rng = np.random.default_rng(0)
+    scattered = [big.start, *(int(c) for c in rng.permutation(others))]
+    assert build_units(big, rows) > 2 * build_units(big, scattered)
+    assert estimated_build_s(big, order=rows) > estimated_build_s(big, order=scattered)
+    assert resplit_time_s(big, rows, 40) > resplit_time_s(big, rows, 4)
+    assert resplit_time_s(big, rows[:50]) < resplit_time_s(big, rows)
+    assert 1 <= energy_window(big, rows) <= field_window(big)
