@@ -213,19 +213,22 @@ def test_time_split_past_its_deadline_keeps_the_battery_in_wh() -> None:
     lifted = field.with_drone(dataclasses.replace(field.drone, battery_wh=None))
     assert not score_tour(field, split(lifted, order)).valid
     tour, how = split_report(field, order, objective="time", deadline=0.0)
-    assert how == "fallback: battery by most power"
+    # no time: the sorties over the battery re-split by the most-power bound, none exactly
+    assert how.startswith("fallback: ") and how.endswith("over battery_wh re-split (0 exactly)")
     score = score_tour(field, tour)
     assert score.valid, score.problems
     optimal, how = split_report(field, order, objective="time")
     assert how == "optimal"
     assert score_tour(field, optimal).valid
     assert score_tour(field, optimal).mission_time_s <= score.mission_time_s * (1 + 1e-12)
-    # where the most-power bound leaves no split, the table is built after all (valid, optimal)
+    # where the most-power bound leaves no split, the sortie is priced after all (valid)
     tight = _mission_field()
     tour, how = split_report(tight, _order(tight), objective="time", deadline=0.0)
-    assert how == "optimal"
-    assert tour == split(tight, _order(tight), objective="time")
-    assert score_tour(tight, tour).valid
+    assert how.startswith("fallback: ")
+    score = score_tour(tight, tour)
+    assert score.valid, score.problems
+    best = score_tour(tight, split(tight, _order(tight), objective="time"))
+    assert best.mission_time_s <= score.mission_time_s * (1 + 1e-12)
 
 
 def test_time_split_builds_no_energy_table_where_the_battery_does_not_bind() -> None:

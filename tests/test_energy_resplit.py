@@ -15,14 +15,18 @@ from hypothesis import strategies as st
 
 from agri_gym import DroneSpec, Field, score_tour
 from agri_gym.energy_costs import build_units, estimated_build_s, sorties_energy_j
-from planners.missions import energy_polish
+from planners.base import PlanResult
+from planners.missions import energy_polish, splitting
 from planners.missions.energy_polish import polish_for_energy, resplit_in_parts, tour_sorties
+from planners.missions.route_first import SPLIT_RESERVE, route_first_split_second
 from planners.missions.splitting import (
     energy_window,
     field_window,
     resplit_time_s,
     split,
     split_part,
+    split_report,
+    split_time_s,
 )
 
 ARTS = ["S..\n.#.\n...", "..S.\n....\n-#..", "S..#\n.#..", "S....\n....."]
@@ -245,3 +249,68 @@ def test_the_estimates_see_the_order_and_the_window() -> None:
     assert resplit_time_s(big, rows, 40) > resplit_time_s(big, rows, 4)
     assert resplit_time_s(big, rows[:50]) < resplit_time_s(big, rows)
     assert 1 <= energy_window(big, rows) <= field_window(big)
+
+
+def _battery_field() -> Field:
+    """A T40 field whose time split, the battery in Wh lifted, is over ``battery_wh``."""
+    art = "S.....\n..#...\n......\n......"
+    return _t40_field(art, "stop-and-turn", 100.0, battery_wh=150.0)
+
+
+def test_the_time_split_consults_the_order_estimate_before_building(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A far deadline but an order whose table is expected to take longer: the fallback."""
+    field = _battery_field()
+    order = [field.start, *(int(t) for t in field.targets if t != field.start)]
+    deadline = time.perf_counter() + 600.0
+    assert split_report(field, order, objective="time", deadline=deadline)[1] == "optimal"
+    monkeypatch.setattr(splitting, "resplit_time_s", lambda f, o, w=None: 1e6)
+    tour, how = split_report(field, order, objective="time", deadline=deadline)
+    assert how.startswith("fallback: ") and how.endswith("re-split (0 exactly)")
+    assert score_tour(field, tour).valid
+    tour, how = split_report(field, order, objective="energy", deadline=deadline)
+    assert how == "fallback: time split"
+    assert score_tour(field, tour).valid
+
+
+def test_route_first_keeps_the_split_s_expected_time_out_of_the_open_plan() -> None:
+    field = _battery_field()
+    assert field.drone.battery_wh is not None  # the time split may build the energy table
+    assert split_time_s(field, "time") > 0.0
+    seen: list[float | None] = []
+
+    def plan_open(fld: Field, *, seed: int | None, time_limit_s: float | None) -> PlanResult:
+        seen.append(time_limit_s)
+        order = (fld.start, *(int(t) for t in fld.targets if t != fld.start))
+        return PlanResult(order, 0.0, 0.0, "fake", {})
+
+    for limit in (0.05, 1.0, 100.0):
+        seen.clear()
+        result = route_first_split_second(plan_open, field, seed=0, time_limit_s=limit)
+        room = split_time_s(field, "time")
+        assert seen[0] is not None
+        assert seen[0] <= max(0.3 * limit, limit - room) + 1e-12
+        assert seen[0] <= limit * (1.0 - SPLIT_RESERVE) + 1e-12
+        assert score_tour(field, result.tour).valid
+
+
+def test_the_time_split_repairs_its_sorties_over_the_battery_one_by_one(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """No time for the whole order's table, time for each sortie's: each re-split exactly."""
+    art = "S.....\n..#...\n......\n......"
+    field = _t40_field(art, "stop-and-turn", 100.0, battery_wh=40.0, tank_l=8.0)
+    order = [field.start, *(int(t) for t in field.targets if t != field.start)]
+    optimal = score_tour(field, split(field, order, objective="time"))
+    # a second per target: the whole order (23 s) is late for 18 s; each sortie (<= 8) fits
+    monkeypatch.setattr(splitting, "resplit_time_s", lambda f, o, w=None: float(len(o)))
+    tour, how = split_report(field, order, objective="time", deadline=time.perf_counter() + 18.0)
+    over = int(how.split()[1])
+    assert (
+        over >= 1 and how == f"fallback: {over} sorties over battery_wh re-split ({over} exactly)"
+    )
+    score = score_tour(field, tour)
+    assert score.valid, score.problems
+    assert [c for c in tour if c != field.start] == order[1:]
+    assert score.mission_time_s >= optimal.mission_time_s * (1 - 1e-12)

@@ -304,20 +304,9 @@ def _flat_tour(field: Field, arr: np.ndarray, came_from: np.ndarray) -> tuple[in
     return tuple(tour)
 
 
-def _within_battery(field: Field, tour: tuple[int, ...]) -> bool:
-    """Whether every sortie of ``tour`` is within ``battery_wh`` (priced exactly, one pass)."""
-    sorties: list[list[int]] = []
-    current: list[int] = []
-    for cell in tour[1:]:
-        if cell == field.start:
-            if current:
-                sorties.append(current)
-            current = []
-        else:
-            current.append(cell)
-    if current:
-        sorties.append(current)
-    return bool((sorties_energy_j(field, sorties) <= battery_j(field.drone)).all())
+def _sortie_energies(field: Field, sorties: list[list[int]]) -> np.ndarray:
+    """The energy of each sortie (J, priced exactly, one pass)."""
+    return sorties_energy_j(field, sorties)
 
 
 def split(
@@ -370,9 +359,11 @@ def split_report(
     table (:class:`agri_gym.energy_costs.SortieEnergies`, seconds at 1,000 targets) would not
     be built and passed by ``deadline`` (:func:`resplit_time_s` of the order), a fallback that
     is still valid: ``"fallback: time split"`` for ``objective="energy"`` (the split of least
-    mission time, its energy as flown), ``"fallback: battery by most power"`` for
-    ``objective="time"`` (only sorties whose time at :func:`agri_gym.energy_costs.most_power_w`
-    fits ``battery_wh``; the table is built anyway if that leaves no split). Under
+    mission time, its energy as flown), ``"fallback: N sorties over battery_wh re-split (K
+    exactly)"`` for ``objective="time"`` (the split without ``battery_wh``, its sorties over the
+    battery re-split one by one: exactly, each by its own sortie energies, while the time lasts,
+    else keeping only sorties whose time at :func:`agri_gym.energy_costs.most_power_w` fits
+    ``battery_wh``, priced exactly after all where that leaves no split). Under
     ``objective="time"`` the split first ignores ``battery_wh`` and is optimal as it is when
     its sorties are within it (priced exactly), so the table is built only where the battery
     in Wh changes the split.
@@ -416,14 +407,17 @@ def split_report(
         )
     else:
         came = _bellman(field, arr, sortie, energies=None, by_energy=False, most_w=0.0, window=cap)
-        if by_wh and came is not None and not _within_battery(field, _flat_tour(field, arr, came)):
+        relaxed = [] if came is None else _sorties(arr, came)
+        energies = _sortie_energies(field, relaxed) if by_wh and relaxed else np.zeros(0)
+        if by_wh and came is not None and (energies > battery_j(drone)).any():
             came = None
-            if late():
-                how = "fallback: battery by most power"
-                most_w = most_power_w(field)
-                came = _bellman(
-                    field, arr, sortie, energies=None, by_energy=False, most_w=most_w, window=cap
-                )
+            if late() and deadline is not None:
+                # anytime: the relaxed split's sorties kept where within battery_wh, the others
+                # re-split one by one (exactly while the time lasts)
+                repaired, exact = _repair_by_sortie(field, relaxed, energies, deadline, cap)
+                over = int((energies > battery_j(drone)).sum())
+                tour = (field.start, *(c for s in repaired for c in [*s, field.start]))
+                return tour, f"fallback: {over} sorties over battery_wh re-split ({exact} exactly)"
             if came is None:
                 how = "optimal"
                 came = _bellman(
@@ -450,28 +444,33 @@ def split_part(
     cells: Sequence[int],
     *,
     first: bool,
+    objective: str = "energy",
     window: int | None = None,
 ) -> list[list[int]]:
-    """The least-energy split of part of a mission: ``cells`` (in order) cut into sorties.
+    """The optimal split of part of a mission: ``cells`` (in order) cut into sorties.
 
-    A mission's energy is the sum of its sorties' and each sortie's depends only on its own
-    cells, so the cells of some of a mission's sorties can be re-split on their own, the
-    others kept; an anytime re-split when the whole order's would not end in time.
+    A mission's energy is the sum of its sorties' (its time too, with a turnaround between two)
+    and each sortie's depends only on its own cells, so the cells of some of a mission's sorties
+    can be re-split on their own, the others kept: an anytime re-split when the whole order's
+    would not end in time.
 
     Args:
         field: a field whose drone has a power model.
         cells: distinct targets (not the start), in the order they are flown.
         first: whether these cells begin the mission (their first sortie then also carries the
             start's own dose).
+        objective: ``"energy"`` or ``"time"`` (every sortie within ``battery_wh`` either way).
         window: as :func:`split`.
 
     Returns:
         The sorties, each a list of cells, in order (every cell once).
 
     Raises:
-        ValueError: repeated cells or the start among them, a bad ``window``, or no split fits.
+        ValueError: repeated cells or the start among them, a bad ``objective`` or ``window``,
+            or no split fits.
     """
     check_objective("energy", field)
+    check_objective(objective)
     cap = _check_window(window)
     arr = np.concatenate([[field.start], cell_array(as_tour(list(cells)), field.n_cells)])
     pos = field.target_position
@@ -479,19 +478,73 @@ def split_part(
         raise ValueError("split_part: cells must be distinct targets other than the start")
     if arr.size == 1:
         return []
+    came = _split_cells(field, arr, objective=objective, first=first, window=cap, most_w=0.0)
+    if came is None:
+        raise ValueError("split_part: no split of these cells fits the tank and the battery")
+    return _sorties(arr, came)
+
+
+def _split_cells(
+    field: Field, arr: np.ndarray, *, objective: str, first: bool, window: int | None, most_w: float
+) -> np.ndarray | None:
+    """``came_from`` of the split of ``arr`` (the start first): by its table, or by ``most_w``.
+
+    ``most_w = 0``: the sortie energy table prices and limits the sorties; else no table, and
+    the battery in Wh is kept by the time at that power (the sufficient check).
+    """
     reach = energy_window(field, arr)
-    reach = reach if cap is None else min(reach, cap)
-    energies = _energy_table(field, arr, reach)
-    came = _bellman(
+    reach = reach if window is None else min(reach, window)
+    energies = _energy_table(field, arr, reach) if most_w == 0.0 else None
+    return _bellman(
         field,
         arr,
         _sortie_costs(field, arr),
         energies=energies,
-        by_energy=True,
-        most_w=0.0,
+        by_energy=objective == "energy",
+        most_w=most_w,
         window=reach,
         first=first,
     )
-    if came is None:
-        raise ValueError("split_part: no split of these cells fits the tank and the battery")
-    return _sorties(arr, came)
+
+
+def _repair_by_sortie(
+    field: Field,
+    sorties: list[list[int]],
+    energies: np.ndarray,
+    deadline: float,
+    window: int | None,
+) -> tuple[list[list[int]], int]:
+    """The time split's sorties over ``battery_wh`` re-split one by one (an anytime repair).
+
+    Each sortie over the battery has its cells split for time on their own: exactly (its own
+    sortie energies) while that is expected to end by ``deadline``, else by the time at the most
+    power (:func:`agri_gym.energy_costs.most_power_w`, no table). Returns the sorties and how
+    many were re-split exactly; each part is a valid split of its cells, so the mission is.
+    """
+    cap = battery_j(field.drone)
+    most_w = most_power_w(field)
+    out: list[list[int]] = []
+    exact = 0
+    for k, (sortie, energy) in enumerate(zip(sorties, energies, strict=True)):
+        if energy <= cap:
+            out.append(sortie)
+            continue
+        arr = np.asarray([field.start, *sortie], dtype=np.int64)
+        fits = time.perf_counter() + resplit_time_s(field, arr) <= deadline
+        came = _split_cells(
+            field,
+            arr,
+            objective="time",
+            first=k == 0,
+            window=window,
+            most_w=0.0 if fits else most_w,
+        )
+        if came is None and not fits:  # the sufficient check left no split: price it after all
+            came = _split_cells(
+                field, arr, objective="time", first=k == 0, window=window, most_w=0.0
+            )
+        if came is None:
+            raise ValueError("split: a sortie of the time split has no split within the battery")
+        exact += int(fits)
+        out += _sorties(arr, came)
+    return out, exact
