@@ -214,7 +214,9 @@ def polish_for_energy(
         sorties, how = resplit_in_parts(field, tour_sorties(field, tour), deadline=deadline)
         best = _flat(field, sorties)
     else:
-        best, how = split_report(field, order, objective="energy", deadline=deadline)
+        # the same estimate says it fits: no second check inside the split (at the margin it
+        # fell back to the time split: sa on f5 at 8 s saved 6.0 %, 12.1 % re-split in a run before)
+        best, how = split_report(field, order, objective="energy")
     sorties = tour_sorties(field, best)
     energies = sorties_energy_j(field, sorties)
     info: dict[str, Any] = {

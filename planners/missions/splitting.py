@@ -101,8 +101,8 @@ def split_time_s(field: Field, objective: str = "energy") -> float:
     pass_s = 1.25 * _rates["pass"] * field.n_targets
     if not drone.has_energy_model or (objective == "time" and not battery_may_bind(field)):
         return pass_s
-    units = 1.25 * (_rates["pass"] + _rates["table"] * field_window(field)) * field.n_targets
-    return units + estimated_build_s(field)
+    spread = 1.25 * (_rates["pass"] + _rates["table"] * field_window(field)) * field.n_targets
+    return spread + estimated_build_s(field)
 
 
 def field_window(field: Field) -> int:
@@ -304,11 +304,6 @@ def _flat_tour(field: Field, arr: np.ndarray, came_from: np.ndarray) -> tuple[in
     return tuple(tour)
 
 
-def _sortie_energies(field: Field, sorties: list[list[int]]) -> np.ndarray:
-    """The energy of each sortie (J, priced exactly, one pass)."""
-    return sorties_energy_j(field, sorties)
-
-
 def split(
     field: Field,
     order: Sequence[int],
@@ -408,7 +403,7 @@ def split_report(
     else:
         came = _bellman(field, arr, sortie, energies=None, by_energy=False, most_w=0.0, window=cap)
         relaxed = [] if came is None else _sorties(arr, came)
-        energies = _sortie_energies(field, relaxed) if by_wh and relaxed else np.zeros(0)
+        energies = sorties_energy_j(field, relaxed) if by_wh and relaxed else np.zeros(0)
         if by_wh and came is not None and (energies > battery_j(drone)).any():
             came = None
             if late() and deadline is not None:
