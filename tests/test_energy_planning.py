@@ -213,8 +213,8 @@ def test_time_split_past_its_deadline_keeps_the_battery_in_wh() -> None:
     lifted = field.with_drone(dataclasses.replace(field.drone, battery_wh=None))
     assert not score_tour(field, split(lifted, order)).valid
     tour, how = split_report(field, order, objective="time", deadline=0.0)
-    # no time: the sorties over the battery re-split by the most-power bound, none exactly
-    assert how.startswith("fallback: ") and how.endswith("over battery_wh re-split (0 exactly)")
+    # no time: the sorties over the battery cut where it runs out, none re-split exactly
+    assert how.startswith("fallback: ") and how.endswith("(0 exactly, 1 cut at the battery)")
     score = score_tour(field, tour)
     assert score.valid, score.problems
     optimal, how = split_report(field, order, objective="time")

@@ -267,7 +267,7 @@ def test_the_time_split_consults_the_order_estimate_before_building(
     assert split_report(field, order, objective="time", deadline=deadline)[1] == "optimal"
     monkeypatch.setattr(splitting, "resplit_time_s", lambda f, o, w=None: 1e6)
     tour, how = split_report(field, order, objective="time", deadline=deadline)
-    assert how.startswith("fallback: ") and how.endswith("re-split (0 exactly)")
+    assert how.startswith("fallback: ") and "re-split (0 exactly, " in how
     assert score_tour(field, tour).valid
     tour, how = split_report(field, order, objective="energy", deadline=deadline)
     assert how == "fallback: time split"
@@ -314,3 +314,22 @@ def test_the_time_split_repairs_its_sorties_over_the_battery_one_by_one(
     assert score.valid, score.problems
     assert [c for c in tour if c != field.start] == order[1:]
     assert score.mission_time_s >= optimal.mission_time_s * (1 - 1e-12)
+
+
+@pytest.mark.parametrize("battery_s", [None, 400.0])
+def test_no_time_for_any_sortie_s_table_cuts_at_the_battery(battery_s: float | None) -> None:
+    art = "S.....\n..#...\n......\n......"
+    field = _t40_field(art, "stop-and-turn", 100.0, battery_wh=40.0, tank_l=8.0)
+    field = field.with_drone(dataclasses.replace(field.drone, battery_s=battery_s))
+    order = [field.start, *(int(t) for t in field.targets if t != field.start)]
+    tour, how = split_report(field, order, objective="time", deadline=0.0)
+    score = score_tour(field, tour)
+    assert score.valid, score.problems
+    assert [c for c in tour if c != field.start] == order[1:]
+    optimal = score_tour(field, split(field, order, objective="time"))
+    assert score.mission_time_s >= optimal.mission_time_s * (1 - 1e-12)
+    if battery_s is None:  # cut where the battery runs out, each piece priced exactly
+        assert how.endswith(" cut at the battery)")
+        assert max(score.sortie_energy_wh) <= 40.0 * (1 + 1e-9)  # type: ignore[operator]
+    else:  # battery_s too: the most-power bound keeps both
+        assert how.endswith("(0 exactly)")

@@ -355,10 +355,11 @@ def split_report(
     be built and passed by ``deadline`` (:func:`resplit_time_s` of the order), a fallback that
     is still valid: ``"fallback: time split"`` for ``objective="energy"`` (the split of least
     mission time, its energy as flown), ``"fallback: N sorties over battery_wh re-split (K
-    exactly)"`` for ``objective="time"`` (the split without ``battery_wh``, its sorties over the
-    battery re-split one by one: exactly, each by its own sortie energies, while the time lasts,
-    else keeping only sorties whose time at :func:`agri_gym.energy_costs.most_power_w` fits
-    ``battery_wh``, priced exactly after all where that leaves no split). Under
+    exactly, C cut at the battery)"`` for ``objective="time"`` (the split without
+    ``battery_wh``, its sorties over the battery re-split one by one: exactly, each by its own
+    sortie energies, while the time lasts; else cut where the battery runs out, each piece
+    priced exactly, or with ``battery_s`` keeping only sorties whose time at
+    :func:`agri_gym.energy_costs.most_power_w` fits ``battery_wh``). Under
     ``objective="time"`` the split first ignores ``battery_wh`` and is optimal as it is when
     its sorties are within it (priced exactly), so the table is built only where the battery
     in Wh changes the split.
@@ -409,10 +410,11 @@ def split_report(
             if late() and deadline is not None:
                 # anytime: the relaxed split's sorties kept where within battery_wh, the others
                 # re-split one by one (exactly while the time lasts)
-                repaired, exact = _repair_by_sortie(field, relaxed, energies, deadline, cap)
+                repaired, exact, cut = _repair_by_sortie(field, relaxed, energies, deadline, cap)
                 over = int((energies > battery_j(drone)).sum())
                 tour = (field.start, *(c for s in repaired for c in [*s, field.start]))
-                return tour, f"fallback: {over} sorties over battery_wh re-split ({exact} exactly)"
+                how = f"fallback: {over} sorties over battery_wh re-split ({exact} exactly"
+                return tour, how + (f", {cut} cut at the battery)" if cut else ")")
             if came is None:
                 how = "optimal"
                 came = _bellman(
@@ -508,24 +510,30 @@ def _repair_by_sortie(
     energies: np.ndarray,
     deadline: float,
     window: int | None,
-) -> tuple[list[list[int]], int]:
+) -> tuple[list[list[int]], int, int]:
     """The time split's sorties over ``battery_wh`` re-split one by one (an anytime repair).
 
     Each sortie over the battery has its cells split for time on their own: exactly (its own
-    sortie energies) while that is expected to end by ``deadline``, else by the time at the most
-    power (:func:`agri_gym.energy_costs.most_power_w`, no table). Returns the sorties and how
-    many were re-split exactly; each part is a valid split of its cells, so the mission is.
+    sortie energies) while that is expected to end by ``deadline``; else, without ``battery_s``,
+    cut where the battery runs out (:func:`_cut_at_battery`, each piece priced exactly), and with
+    it by the time at the most power (:func:`agri_gym.energy_costs.most_power_w`, no table).
+    Returns the sorties and how many were re-split exactly and cut; each part is a valid split of
+    its cells, so the mission is.
     """
     cap = battery_j(field.drone)
     most_w = most_power_w(field)
     out: list[list[int]] = []
-    exact = 0
+    exact = cut = 0
     for k, (sortie, energy) in enumerate(zip(sorties, energies, strict=True)):
         if energy <= cap:
             out.append(sortie)
             continue
         arr = np.asarray([field.start, *sortie], dtype=np.int64)
         fits = time.perf_counter() + resplit_time_s(field, arr) <= deadline
+        if not fits and field.drone.battery_s is None:
+            out += _cut_at_battery(field, sortie, window)
+            cut += 1
+            continue
         came = _split_cells(
             field,
             arr,
@@ -542,4 +550,36 @@ def _repair_by_sortie(
             raise ValueError("split: a sortie of the time split has no split within the battery")
         exact += int(fits)
         out += _sorties(arr, came)
-    return out, exact
+    return out, exact, cut
+
+
+#: Prefixes of a sortie priced in one pass by :func:`_cut_at_battery`'s search.
+CUT_CANDIDATES = 16
+
+
+def _cut_at_battery(field: Field, sortie: list[int], window: int | None) -> list[list[int]]:
+    """``sortie`` cut into consecutive pieces, each the longest prefix left within ``battery_wh``.
+
+    The fewest cuts a greedy pass finds (fuller sorties: fewer turnarounds, as the time split
+    wants), each piece priced by the scorer's own formula (:func:`agri_gym.energy_costs.
+    sorties_energy_j`, :data:`CUT_CANDIDATES` prefixes a pass), so each is within the battery; the
+    pieces of a sortie within the tank are too. A target alone always fits (a field where one
+    does not is refused when it is built).
+    """
+    cap = battery_j(field.drone)
+    most = len(sortie) if window is None else window
+    out: list[list[int]] = []
+    rest = list(sortie)
+    while rest:
+        lo, hi = 1, min(len(rest), most)  # rest[:lo] fits; no prefix longer than hi does
+        while lo < hi:
+            cand = np.unique(np.linspace(lo + 1, hi, min(CUT_CANDIDATES, hi - lo)).astype(np.int64))
+            fit = sorties_energy_j(field, [rest[: int(c)] for c in cand]) <= cap
+            lo = int(cand[fit].max()) if fit.any() else lo
+            over = cand[~fit & (cand > lo)]
+            hi = int(over.min()) - 1 if over.size else hi
+            if not fit.any() and not over.size:
+                break
+        out.append(rest[:lo])
+        rest = rest[lo:]
+    return out
