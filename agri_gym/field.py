@@ -401,6 +401,14 @@ class Field:
         pa, pb = int(pos[a]), int(pos[b])
         if pa < 0 or pb < 0:
             raise ValueError(f"leg_distance_m: cells {a} and {b} must both be targets")
+        return self.position_leg_distance_m(pa, pb)
+
+    def position_leg_distance_m(self, pa: int, pb: int) -> float:
+        """:meth:`leg_distance_m` between two target *positions* (indices into :attr:`targets`).
+
+        Unchecked (the caller holds valid positions): the env's step flies one leg at a time,
+        where the two cell checks are a fifth of the leg's cost.
+        """
         if "_dist" in self.__dict__:
             return float(self._dist[pa, pb]) * self.cell_width_m
         return self._geometry.one_distance(pa, pb) * self.cell_width_m

@@ -310,6 +310,14 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         if energy:
             full = drone.empty_mass_kg + (drone.tank_l or 0.0) * drone.liquid_density_kg_l  # type: ignore[operator]
             self._penalty *= float(drone.power_w(0.0, full)) / 3600.0
+        # per-field constants of the step, read as Python scalars (a numpy scalar read and an
+        # attribute chain each cost more than the arithmetic they feed)
+        self._target_of_canvas = layout.target_of_canvas.tolist()
+        self._dense = layout.dense_times_s
+        self._position_leg_m = field.position_leg_distance_m
+        self._turnaround_s = drone.turnaround_s
+        self._limited = drone.limited
+        self._n_targets = field.n_targets
         self._cell_of_canvas = np.full(self.canvas[0] * self.canvas[1], -1, dtype=np.int64)
         self._cell_of_canvas[layout.canvas_of_cell] = np.arange(field.n_cells)
         self._station_action = int(layout.canvas_of_cell[field.start])
@@ -317,15 +325,14 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
 
     def _leg(self, prev: int, pos: int) -> float:
         """Flight time (s) of the leg between two target positions."""
-        layout = self._layout
-        if layout.dense_times_s is not None:
-            return float(layout.dense_times_s[prev, pos])
+        dense = self._dense
+        if dense is not None:
+            return float(dense[prev, pos])
         local = self._observer.local_leg(prev, pos)
         if local is not None:
             return local
-        # one leg: the serial scalar path (no arrays, no thread pool)
-        cells = self._t_cells
-        return self.field.leg_distance_m(cells[prev], cells[pos]) / self._speed
+        # one leg: the serial scalar path (no arrays, no thread pool, no cell checks)
+        return self._position_leg_m(prev, pos) / self._speed
 
     def _reset_state(self) -> None:
         fld, layout = self.field, self._layout
@@ -340,6 +347,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._invalid = 0
         self._last_invalid = False
         self._heading = np.zeros(2, dtype=np.float32)
+        self._heading_info = (0.0, 0.0)
         # read-only views for the state handed out: they follow the arrays above
         self._uncovered_view = read_only(self._uncovered)
         self._heading_view = read_only(self._heading)
@@ -422,9 +430,9 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Fly to the canvas cell ``action`` (see the class docstring)."""
-        a = _as_action(action)
-        target_of_canvas = self._layout.target_of_canvas
-        pos = int(target_of_canvas[a]) if a is not None and 0 <= a < target_of_canvas.size else -1
+        a = action if type(action) is int else _as_action(action)  # a plain int: the common case
+        target_of_canvas = self._target_of_canvas
+        pos = target_of_canvas[a] if a is not None and 0 <= a < len(target_of_canvas) else -1
         flight = self._flight
         limited = flight is not None and flight.limited
         energy_before = flight.energy_j if flight is not None else 0.0
@@ -459,14 +467,14 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._n_uncovered -= 1
         self._mask[action] = False
         self._current_pos = pos
-        targets = self._layout.targets
-        self._tour.append(int(targets[pos]))
+        cells = self._t_cells
+        self._tour.append(cells[pos])
         self._set_heading(prev, pos)
-        if self._flight is None:
+        flight = self._flight
+        if flight is None:
             self._flight_time += leg
             return leg
-        flight = self._flight
-        a_cell, b_cell = int(targets[prev]), int(targets[pos])
+        a_cell, b_cell = cells[prev], cells[pos]
         added = flight.fly(a_cell, b_cell, leg * self._speed)
         flight.visit(pos)
         if flight.limited and self._n_uncovered == 0:
@@ -522,8 +530,12 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         dx = cols[pos] - cols[prev]
         dy = rows[pos] - rows[prev]
         norm = math.hypot(dx, dy)
-        self._heading[0] = dx / norm
-        self._heading[1] = dy / norm
+        heading = self._heading
+        heading[0] = dx / norm
+        heading[1] = dy / norm
+        # the info's floats, read back from the float32 array once per move, not per step
+        hx, hy = heading.tolist()
+        self._heading_info = (hx, hy)
 
     def action_masks(self) -> np.ndarray:
         """Boolean mask over the action space: the targets not yet covered."""
@@ -531,17 +543,17 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
 
     def _info(self) -> dict[str, Any]:
         flight = self._flight
+        flight_time, sorties, tour = self._flight_time, self._sorties, self._tour
         return {
             "action_mask": self._mask.copy(),
-            "flight_time_s": self._flight_time,
-            "mission_time_s": self._flight_time
-            + self.field.drone.turnaround_s * (self._sorties - 1) * self.field.drone.limited,
-            "sorties": self._sorties,
-            "coverage": 1.0 - self._n_uncovered / self.field.n_targets,
-            "tour": TourView(self._tour, len(self._tour)),
+            "flight_time_s": flight_time,
+            "mission_time_s": flight_time + self._turnaround_s * (sorties - 1) * self._limited,
+            "sorties": sorties,
+            "coverage": 1.0 - self._n_uncovered / self._n_targets,
+            "tour": TourView(tour, len(tour)),
             "invalid_actions": self._invalid,
             "invalid_action": self._last_invalid,
-            "heading": (float(self._heading[0]), float(self._heading[1])),
+            "heading": self._heading_info,
             "field": self.field,
             "battery_soc": 1.0 if flight is None else flight.battery_soc,
             "liquid_left": 1.0 if flight is None else flight.liquid_left,

@@ -247,10 +247,19 @@ class WindowObserver:
         self._legs = window_legs_s(fld, self.window)
         # the leg-time channel's values, scaled and clipped once per field (inf, a cell that
         # is no target, becomes 1 and is then zeroed by the uncovered channel in observe)
-        self._leg_channel = np.minimum(self._legs * (1.0 / self._norm), 1.0).astype(np.float32)
+        channel = np.minimum(self._legs * (1.0 / self._norm), 1.0).astype(np.float32)
+        self._leg_channel = channel.reshape(fld.n_targets, self.window, self.window)
         self._rows, self._cols = fld.rows, fld.cols
         self._n_targets = fld.n_targets
         self._target_row, self._target_col = layout.target_row, layout.target_col
+        self._half = p
+        # the position and coverage vectors, each target's and each count's, made once per
+        # field: the same float64 division rounded to float32 as building them per step
+        rows = np.asarray(layout.target_row, dtype=np.int64)
+        cols = np.asarray(layout.target_col, dtype=np.int64)
+        self._position_obs = np.stack([rows / fld.rows, cols / fld.cols], axis=1).astype(np.float32)
+        counts = np.arange(fld.n_targets + 1, dtype=np.int64)
+        self._coverage_obs = (1.0 - counts / fld.n_targets).astype(np.float32)[:, None]
         sh, sw = self.summary
         block = (
             ((np.arange(fld.rows) * sh) // fld.rows)[:, None] * sw
@@ -300,22 +309,23 @@ class WindowObserver:
         ``pos`` is where the leg ended; on a mission's last leg the UAV then flies home, so it
         need not be ``state.position``.
         """
-        p, layout = self.window // 2, state.layout
-        r, c = layout.target_row[pos] + p, layout.target_col[pos] + p
+        p, rows, cols = self._half, self._target_row, self._target_col
+        r, c = rows[pos] + p, cols[pos] + p
         pad = self._pad
         pad[0, r, c] = 0.0
         pad[1, r, c] = 1.0
         pad[2, r, c] = 1.0
-        pad[2, layout.target_row[prev] + p, layout.target_col[prev] + p] = 0.0
-        block = self._block_of_target[pos]
+        pad[2, rows[prev] + p, cols[prev] + p] = 0.0
+        blocks = self._block_of_target
+        block = blocks[pos]
         self._cover_block(block)
-        self._summ_flat[3, self._block_of_target[prev]] = 0.0
-        self._summ_flat[3, block] = 1.0
+        summ = self._summ_flat
+        summ[3, blocks[prev]] = 0.0
+        summ[3, block] = 1.0
 
     def local_leg(self, prev: int, pos: int) -> float | None:
         """The leg's time from the window table when ``pos`` lies in ``prev``'s window."""
-        p = self.window // 2
-        rows, cols = self._target_row, self._target_col
+        p, rows, cols = self._half, self._target_row, self._target_col
         dr = rows[pos] - rows[prev]
         dc = cols[pos] - cols[prev]
         if abs(dr) > p or abs(dc) > p:
@@ -325,14 +335,14 @@ class WindowObserver:
     def observe(self, state: EnvState) -> dict[str, Any]:
         """The observation."""
         pos, k = state.position, self.window
-        r, c = state.layout.target_row[pos], state.layout.target_col[pos]
+        r, c = self._target_row[pos], self._target_col[pos]
         win = self._pad[:, r : r + k, c : c + k].copy()
         # the uncovered channel is 1 exactly on the targets still to spray: the leg times there
-        np.multiply(self._leg_channel[pos].reshape(k, k), win[0], out=win[5])
+        np.multiply(self._leg_channel[pos], win[0], out=win[5])
         return {
             "window": win,
             "summary": self._summ_flat.reshape(len(SUMMARY_CHANNELS), *self.summary).copy(),
             "heading": state.heading.copy(),
-            "position": np.array((r / self._rows, c / self._cols), dtype=np.float32),
-            "coverage": np.array((1.0 - state.n_uncovered / self._n_targets,), np.float32),
+            "position": self._position_obs[pos].copy(),
+            "coverage": self._coverage_obs[state.n_uncovered].copy(),
         }
