@@ -269,6 +269,7 @@ class WindowObserver:
         per_block = np.bincount(block, minlength=n_blocks).astype(np.float64)
         weight = np.where(per_block > 0, 1.0 / np.maximum(per_block, 1.0), 0.0)
         self._block_of_target = block[layout.targets].tolist()
+        self._block_rc = [divmod(b, sw) for b in range(n_blocks)]
         self._weight = weight.tolist()
         self._targets_per_block = np.bincount(block[layout.targets], minlength=n_blocks)
         summary = np.zeros((len(SUMMARY_CHANNELS), n_blocks), dtype=np.float32)
@@ -276,7 +277,7 @@ class WindowObserver:
         summary[1] = np.bincount(block, weights=kinds.ravel() == CellKind.NOFLY, minlength=n_blocks)
         summary[1] *= weight
         summary[2] = per_block > 0
-        self._summary_base = summary
+        self._summary_base = summary.reshape(len(SUMMARY_CHANNELS), sh, sw)
 
     def reset(self, state: EnvState) -> None:
         """Dynamic layers at the start of an episode."""
@@ -285,23 +286,26 @@ class WindowObserver:
         pad = self._pad_base.copy()
         pad[0][self._inner] = np.asarray(layout.field.kind_grid) == CellKind.TARGET
         self._pad = pad
+        # (channels, block rows, block cols), written by (row, col) of the block: a stored flat
+        # view would come back from a pickle as a separate copy, and reshaping per step costs
         summ = self._summary_base.copy()
-        # (channels, blocks): one scalar per move; no stored reshaped view, since a pickled
-        # view would come back as a separate copy
-        self._summ_flat = summ
+        self._summ = summ
         self._ucount = self._targets_per_block.tolist()
         start = state.position
         r, c = layout.target_row[start] + p, layout.target_col[start] + p
         pad[0, r, c] = 0.0
         pad[1, r, c] = 1.0
         pad[2, r, c] = 1.0
-        self._cover_block(self._block_of_target[start])
-        summ[3, self._block_of_target[start]] = 1.0
+        block = self._block_of_target[start]
+        self._cover_block(block)
+        br, bc = self._block_rc[block]
+        summ[3, br, bc] = 1.0
 
     def _cover_block(self, block: int) -> None:
         # from the integer count, so the share never drifts by rounding
         self._ucount[block] -= 1
-        self._summ_flat[0, block] = self._ucount[block] * self._weight[block]
+        br, bc = self._block_rc[block]
+        self._summ[0, br, bc] = self._ucount[block] * self._weight[block]
 
     def moved(self, state: EnvState, prev: int, pos: int) -> None:
         """The UAV flew from target position ``prev`` to ``pos`` (now covered).
@@ -316,12 +320,14 @@ class WindowObserver:
         pad[1, r, c] = 1.0
         pad[2, r, c] = 1.0
         pad[2, rows[prev] + p, cols[prev] + p] = 0.0
-        blocks = self._block_of_target
+        blocks, block_rc = self._block_of_target, self._block_rc
         block = blocks[pos]
         self._cover_block(block)
-        summ = self._summ_flat
-        summ[3, blocks[prev]] = 0.0
-        summ[3, block] = 1.0
+        summ = self._summ
+        br, bc = block_rc[blocks[prev]]
+        summ[3, br, bc] = 0.0
+        br, bc = block_rc[block]
+        summ[3, br, bc] = 1.0
 
     def local_leg(self, prev: int, pos: int) -> float | None:
         """The leg's time from the window table when ``pos`` lies in ``prev``'s window."""
@@ -341,7 +347,7 @@ class WindowObserver:
         np.multiply(self._leg_channel[pos], win[0], out=win[5])
         return {
             "window": win,
-            "summary": self._summ_flat.reshape(len(SUMMARY_CHANNELS), *self.summary).copy(),
+            "summary": self._summ.copy(),
             "heading": state.heading.copy(),
             "position": self._position_obs[pos].copy(),
             "coverage": self._coverage_obs[state.n_uncovered].copy(),
