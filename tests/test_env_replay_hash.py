@@ -148,3 +148,15 @@ def test_the_digest_sees_one_bit() -> None:
     _feed(a, {"x": np.float32(1.0), "y": (1.0,)})
     _feed(b, {"x": np.float32(1.0), "y": (math.nextafter(1.0, 2.0),)})
     assert a.hexdigest() != b.hexdigest()
+
+
+def test_position_leg_distance_is_the_cell_leg(irregular_100: Field) -> None:
+    rng = np.random.default_rng(11)
+    targets = np.asarray(irregular_100.targets)
+    pairs = rng.integers(0, targets.size, (200, 2))
+    batched = irregular_100.leg_distances_m(targets[pairs[:, 0]], targets[pairs[:, 1]])
+    for (pa, pb), want in zip(pairs.tolist(), batched.tolist(), strict=True):
+        assert irregular_100.position_leg_distance_m(pa, pb) == want
+        assert irregular_100.leg_distance_m(int(targets[pa]), int(targets[pb])) == want
+    with pytest.raises(ValueError, match="must both be targets"):
+        irregular_100.leg_distance_m(-1, int(targets[0]))
