@@ -50,7 +50,7 @@ def time_env(
     resets = 0
     for _ in range(steps):
         n_actions = env.action_space.n  # type: ignore[attr-defined]
-        action = _pick(rng, base, info, local) if masked else int(rng.integers(n_actions))
+        action = pick_action(rng, base, info, local) if masked else int(rng.integers(n_actions))
         t0, c0 = time.perf_counter(), time.thread_time()
         _, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
@@ -66,7 +66,7 @@ def time_env(
     }
 
 
-def _pick(rng: np.random.Generator, base: Any, info: dict[str, Any], local: int) -> int:
+def pick_action(rng: np.random.Generator, base: Any, info: dict[str, Any], local: int) -> int:
     mask = info["action_mask"]
     if local:
         h, w = base.canvas
