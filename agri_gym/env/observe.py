@@ -247,10 +247,19 @@ class WindowObserver:
         self._legs = window_legs_s(fld, self.window)
         # the leg-time channel's values, scaled and clipped once per field (inf, a cell that
         # is no target, becomes 1 and is then zeroed by the uncovered channel in observe)
-        self._leg_channel = np.minimum(self._legs * (1.0 / self._norm), 1.0).astype(np.float32)
+        channel = np.minimum(self._legs * (1.0 / self._norm), 1.0).astype(np.float32)
+        self._leg_channel = channel.reshape(fld.n_targets, self.window, self.window)
         self._rows, self._cols = fld.rows, fld.cols
         self._n_targets = fld.n_targets
         self._target_row, self._target_col = layout.target_row, layout.target_col
+        self._half = p
+        # the position and coverage vectors, each target's and each count's, made once per
+        # field: the same float64 division rounded to float32 as building them per step
+        rows = np.asarray(layout.target_row, dtype=np.int64)
+        cols = np.asarray(layout.target_col, dtype=np.int64)
+        self._position_obs = np.stack([rows / fld.rows, cols / fld.cols], axis=1).astype(np.float32)
+        counts = np.arange(fld.n_targets + 1, dtype=np.int64)
+        self._coverage_obs = (1.0 - counts / fld.n_targets).astype(np.float32)[:, None]
         sh, sw = self.summary
         block = (
             ((np.arange(fld.rows) * sh) // fld.rows)[:, None] * sw
@@ -260,6 +269,7 @@ class WindowObserver:
         per_block = np.bincount(block, minlength=n_blocks).astype(np.float64)
         weight = np.where(per_block > 0, 1.0 / np.maximum(per_block, 1.0), 0.0)
         self._block_of_target = block[layout.targets].tolist()
+        self._block_rc = [divmod(b, sw) for b in range(n_blocks)]
         self._weight = weight.tolist()
         self._targets_per_block = np.bincount(block[layout.targets], minlength=n_blocks)
         summary = np.zeros((len(SUMMARY_CHANNELS), n_blocks), dtype=np.float32)
@@ -267,7 +277,7 @@ class WindowObserver:
         summary[1] = np.bincount(block, weights=kinds.ravel() == CellKind.NOFLY, minlength=n_blocks)
         summary[1] *= weight
         summary[2] = per_block > 0
-        self._summary_base = summary
+        self._summary_base = summary.reshape(len(SUMMARY_CHANNELS), sh, sw)
 
     def reset(self, state: EnvState) -> None:
         """Dynamic layers at the start of an episode."""
@@ -276,23 +286,26 @@ class WindowObserver:
         pad = self._pad_base.copy()
         pad[0][self._inner] = np.asarray(layout.field.kind_grid) == CellKind.TARGET
         self._pad = pad
+        # (channels, block rows, block cols), written by (row, col) of the block: a stored flat
+        # view would come back from a pickle as a separate copy, and reshaping per step costs
         summ = self._summary_base.copy()
-        # (channels, blocks): one scalar per move; no stored reshaped view, since a pickled
-        # view would come back as a separate copy
-        self._summ_flat = summ
+        self._summ = summ
         self._ucount = self._targets_per_block.tolist()
         start = state.position
         r, c = layout.target_row[start] + p, layout.target_col[start] + p
         pad[0, r, c] = 0.0
         pad[1, r, c] = 1.0
         pad[2, r, c] = 1.0
-        self._cover_block(self._block_of_target[start])
-        summ[3, self._block_of_target[start]] = 1.0
+        block = self._block_of_target[start]
+        self._cover_block(block)
+        br, bc = self._block_rc[block]
+        summ[3, br, bc] = 1.0
 
     def _cover_block(self, block: int) -> None:
         # from the integer count, so the share never drifts by rounding
         self._ucount[block] -= 1
-        self._summ_flat[0, block] = self._ucount[block] * self._weight[block]
+        br, bc = self._block_rc[block]
+        self._summ[0, br, bc] = self._ucount[block] * self._weight[block]
 
     def moved(self, state: EnvState, prev: int, pos: int) -> None:
         """The UAV flew from target position ``prev`` to ``pos`` (now covered).
@@ -300,22 +313,25 @@ class WindowObserver:
         ``pos`` is where the leg ended; on a mission's last leg the UAV then flies home, so it
         need not be ``state.position``.
         """
-        p, layout = self.window // 2, state.layout
-        r, c = layout.target_row[pos] + p, layout.target_col[pos] + p
+        p, rows, cols = self._half, self._target_row, self._target_col
+        r, c = rows[pos] + p, cols[pos] + p
         pad = self._pad
         pad[0, r, c] = 0.0
         pad[1, r, c] = 1.0
         pad[2, r, c] = 1.0
-        pad[2, layout.target_row[prev] + p, layout.target_col[prev] + p] = 0.0
-        block = self._block_of_target[pos]
+        pad[2, rows[prev] + p, cols[prev] + p] = 0.0
+        blocks, block_rc = self._block_of_target, self._block_rc
+        block = blocks[pos]
         self._cover_block(block)
-        self._summ_flat[3, self._block_of_target[prev]] = 0.0
-        self._summ_flat[3, block] = 1.0
+        summ = self._summ
+        br, bc = block_rc[blocks[prev]]
+        summ[3, br, bc] = 0.0
+        br, bc = block_rc[block]
+        summ[3, br, bc] = 1.0
 
     def local_leg(self, prev: int, pos: int) -> float | None:
         """The leg's time from the window table when ``pos`` lies in ``prev``'s window."""
-        p = self.window // 2
-        rows, cols = self._target_row, self._target_col
+        p, rows, cols = self._half, self._target_row, self._target_col
         dr = rows[pos] - rows[prev]
         dc = cols[pos] - cols[prev]
         if abs(dr) > p or abs(dc) > p:
@@ -325,14 +341,14 @@ class WindowObserver:
     def observe(self, state: EnvState) -> dict[str, Any]:
         """The observation."""
         pos, k = state.position, self.window
-        r, c = state.layout.target_row[pos], state.layout.target_col[pos]
+        r, c = self._target_row[pos], self._target_col[pos]
         win = self._pad[:, r : r + k, c : c + k].copy()
         # the uncovered channel is 1 exactly on the targets still to spray: the leg times there
-        np.multiply(self._leg_channel[pos].reshape(k, k), win[0], out=win[5])
+        np.multiply(self._leg_channel[pos], win[0], out=win[5])
         return {
             "window": win,
-            "summary": self._summ_flat.reshape(len(SUMMARY_CHANNELS), *self.summary).copy(),
+            "summary": self._summ.copy(),
             "heading": state.heading.copy(),
-            "position": np.array((r / self._rows, c / self._cols), dtype=np.float32),
-            "coverage": np.array((1.0 - state.n_uncovered / self._n_targets,), np.float32),
+            "position": self._position_obs[pos].copy(),
+            "coverage": self._coverage_obs[state.n_uncovered].copy(),
         }
