@@ -33,8 +33,9 @@ import numpy as np
 import planners
 from agri_gym import DroneSpec, Field
 from agri_gym.files import atomic_output, atomic_write_text
-from agri_gym.fleet import FleetSpec, score_fleet
+from agri_gym.fleet import FleetSpec
 from agri_gym.generators import realistic_field
+from planners.fleet import score_fleet_plan
 
 #: name -> (grid side in cells, cell width in metres).
 FIELDS = {
@@ -66,13 +67,7 @@ def run_one(fld: Field, planner: str, k: int, budget: float) -> dict[str, Any]:
     t0, cpu0 = time.perf_counter(), _cpu_s()
     result = planners.plan_fleet(fld, planner, k, seed=0, time_limit_s=budget)
     wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
-    score = score_fleet(
-        fld,
-        result.tours,
-        fleet=FleetSpec(k),
-        start_s=result.start_s,
-        launches_s=result.launches_s,
-    )
+    score = score_fleet_plan(fld, result, FleetSpec(k))
     return {
         "field": fld.name,
         "ha": round(fld.n_targets * fld.cell_width_m**2 / 1e4, 2),

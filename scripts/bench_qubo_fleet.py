@@ -29,9 +29,10 @@ from typing import Any
 import numpy as np
 
 import planners
-from agri_gym import DroneSpec, Field, FleetSpec, score_fleet
+from agri_gym import DroneSpec, Field, FleetSpec
 from agri_gym.files import atomic_write_text
 from agri_gym.generators import random_irregular_field
+from planners.fleet import score_fleet_plan
 from planners.fleet.qubo_fleet import QuboFleetPlanner
 
 #: A stop-and-turn drone whose tank holds about a third of a 4x4 field's dose.
@@ -82,13 +83,7 @@ def run_one(field: Field, method: str, k: int, seed: int, budget: float, cap: in
     t0 = time.perf_counter()
     result = planner.plan(field, seed=seed, time_limit_s=budget)
     wall = time.perf_counter() - t0
-    score = score_fleet(
-        field,
-        result.tours,
-        fleet=FleetSpec(k),
-        start_s=result.start_s,
-        launches_s=result.launches_s,
-    )
+    score = score_fleet_plan(field, result, FleetSpec(k))
     qubo = result.info.get("fleet_qubo", {})
     return {
         "field": field.name,

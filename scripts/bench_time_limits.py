@@ -57,7 +57,7 @@ import numpy as np
 import planners
 from agri_gym import DroneSpec, Field, score_tour, travel_time_matrix
 from agri_gym.files import atomic_write_text
-from agri_gym.fleet import FleetSpec, score_fleet
+from agri_gym.fleet import FleetSpec
 from agri_gym.generators import random_irregular_field, realistic_field
 from agri_gym.geo import read_field
 from agri_gym.public_data import dataset_path
@@ -65,7 +65,7 @@ from planners import bench
 from planners.bench.instances import fresh_field
 from planners.bench.io import JsonlLog
 from planners.bench.parcels import load_parcels
-from planners.fleet import FleetPlanner
+from planners.fleet import FleetPlanner, score_fleet_plan
 
 RING = Field.from_ascii("S..\n.#.\n...", name="ring-3x3")
 TOLERANCE = 1.1
@@ -117,11 +117,7 @@ def is_valid(field: Field, result: Any, fleet: int = 0) -> bool:
     if not fleet:
         return bool(score_tour(field, result.tour).valid)
     spec = FleetSpec(fleet)
-    return bool(
-        score_fleet(
-            field, result.tours, fleet=spec, start_s=result.start_s, launches_s=result.launches_s
-        ).valid
-    )
+    return bool(score_fleet_plan(field, result, spec).valid)
 
 
 def fleet_names(names: list[str]) -> list[str]:

@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import os
 from collections.abc import Iterator
 from pathlib import Path
 
-import pytest
-
 # Keep hypothesis quick and reproducible in CI.
+import numpy as np
+import pytest
 from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
 
-from agri_gym import Field
+from agri_gym import DroneSpec, Field
 from agri_gym.public_data import ENV_VAR, find_dataset, shared_root
 
 settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True)
@@ -76,14 +78,51 @@ def field_6x6() -> Field:
     return Field.rectangle(6, 6)
 
 
-def every_split(field: Field, order: list[int]) -> Iterator[list[int]]:
-    """Every tour that cuts ``order`` into sorties (a landing after any of its cells)."""
+def every_split(
+    field: Field, order: list[int], head: list[int] | None = None
+) -> Iterator[list[int]]:
+    """Every tour that cuts ``order`` into sorties (a landing after any of its cells).
+
+    ``head``: sorties flown before (from the start, back at the start) that every tour begins
+    with; ``order``'s start is then not repeated.
+    """
     body = order[1:]
     for mask in itertools.product([False, True], repeat=len(body) - 1):
-        tour = [order[0]]
+        tour = list(head) if head else [order[0]]
         for k, cell in enumerate(body):
             tour.append(cell)
             if k < len(body) - 1 and mask[k]:
                 tour.append(field.start)
         tour.append(field.start)
         yield tour
+
+
+#: Small T40 fields' outlines (obstacles, a no-spray cell) shared by the energy tests.
+T40_ARTS = ["S..\n.#.\n...", "..S.\n....\n-#..", "S..#\n.#..", "S....\n....."]
+
+
+def t40_field(art: str, motion: str, rate: float, **drone: float | None) -> Field:
+    """A T40-like drone on an ASCII field of 11 m cells at ``rate`` L/ha (drone fields set)."""
+    base = Field.from_ascii(art, cell_width_m=11.0).with_dose(rate)
+    return base.with_drone(dataclasses.replace(DroneSpec.preset("t40"), motion=motion, **drone))
+
+
+@st.composite
+def t40_orders(draw: st.DrawFn, battery_optional: bool = True) -> tuple[Field, list[int]]:
+    """A small T40 field (motion, dose, tank, Wh battery, turnaround drawn) and a random order."""
+    art = draw(st.sampled_from(T40_ARTS))
+    motion = draw(st.sampled_from(["paper", "stop-and-turn"]))
+    rate = draw(st.floats(200.0, 2500.0))
+    tank = draw(st.one_of(st.none(), st.floats(3.0, 40.0)))
+    wh = st.floats(8.0, 80.0)
+    battery = draw(st.one_of(st.none(), wh) if battery_optional else wh)
+    turnaround = draw(st.sampled_from([0.0, 60.0]))
+    try:
+        field = t40_field(
+            art, motion, rate, tank_l=tank, battery_wh=battery, turnaround_s=turnaround
+        )
+    except ValueError:  # a tank the drone cannot lift: a field that can
+        field = t40_field(art, motion, 200.0, tank_l=10.0, battery_wh=None)
+    rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
+    others = [int(t) for t in field.targets if t != field.start]
+    return field, [field.start, *(int(c) for c in rng.permutation(others))]

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import every_split
+from conftest import T40_ARTS, every_split, t40_field, t40_orders
 from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 
@@ -18,13 +18,8 @@ from agri_gym.motion import speed_phases, speed_phases_many
 from planners.missions.energy_polish import polish_for_energy
 from planners.missions.splitting import split, split_report, split_time_s
 
-ARTS = ["S..\n.#.\n...", "..S.\n....\n-#..", "S..#\n.#..", "S....\n....."]
+ARTS = T40_ARTS
 T40 = DroneSpec.preset("t40")
-
-
-def _t40_field(art: str, motion: str, rate: float, **drone: float | None) -> Field:
-    base = Field.from_ascii(art, cell_width_m=11.0).with_dose(rate)
-    return base.with_drone(dataclasses.replace(T40, motion=motion, **drone))
 
 
 @pytest.mark.parametrize("jerk", [None, 4.0])
@@ -57,7 +52,7 @@ def _tour_with_sortie(field: Field, order: list[int], i: int, j: int) -> tuple[l
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_sortie_energies_match_the_scorer(motion: str, seed: int) -> None:
     rng = np.random.default_rng(seed)
-    field = _t40_field("S.......\n...#....\n........\n-.......", motion, 60.0)
+    field = t40_field("S.......\n...#....\n........\n-.......", motion, 60.0)
     others = [int(t) for t in field.targets if t != field.start]
     if seed == 2:  # a serpentine order: long straight runs cut by the sorties
         order = [field.start, *sorted(others)]
@@ -85,23 +80,9 @@ def _brute_force(field: Field, order: list[int], objective: str) -> float:
     return best
 
 
-@st.composite
-def energy_cases(draw: st.DrawFn) -> tuple[Field, list[int]]:
-    art = draw(st.sampled_from(ARTS))
-    motion = draw(st.sampled_from(["paper", "stop-and-turn"]))
-    rate = draw(st.floats(200.0, 2500.0))
-    tank = draw(st.one_of(st.none(), st.floats(3.0, 40.0)))
-    battery = draw(st.floats(8.0, 80.0))
-    turnaround = draw(st.sampled_from([0.0, 60.0]))
-    try:
-        field = _t40_field(
-            art, motion, rate, tank_l=tank, battery_wh=battery, turnaround_s=turnaround
-        )
-    except ValueError:
-        field = _t40_field(art, motion, 200.0, tank_l=10.0, battery_wh=None)
-    rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
-    others = [int(t) for t in field.targets if t != field.start]
-    return field, [field.start, *(int(c) for c in rng.permutation(others))]
+def energy_cases() -> st.SearchStrategy[tuple[Field, list[int]]]:
+    """Small T40 fields and random orders (:func:`conftest.t40_orders`)."""
+    return t40_orders(battery_optional=False)
 
 
 @settings(max_examples=30, deadline=None, phases=[Phase.explicit, Phase.generate])
@@ -124,7 +105,7 @@ def test_split_under_energy_equals_brute_force(
 
 
 def test_split_objective_is_checked() -> None:
-    field = _t40_field(ARTS[0], "paper", 500.0)
+    field = t40_field(ARTS[0], "paper", 500.0)
     order = [field.start, *(int(t) for t in field.targets if t != field.start)]
     with pytest.raises(ValueError, match="objective must be one of"):
         split(field, order, objective="fuel")
@@ -137,7 +118,7 @@ def test_split_objective_is_checked() -> None:
 def _mission_field() -> Field:
     """23 T40 cells, 7 L each, a 60 Wh battery: six sorties or more, the battery binding."""
     art = "S.....\n..#...\n......\n......"
-    return _t40_field(art, "stop-and-turn", 600.0, battery_wh=60.0)
+    return t40_field(art, "stop-and-turn", 600.0, battery_wh=60.0)
 
 
 def test_sorties_energy_j_is_the_scorers() -> None:
@@ -207,7 +188,7 @@ def test_split_past_its_deadline_falls_back_to_a_valid_split() -> None:
 
 
 def test_time_split_past_its_deadline_keeps_the_battery_in_wh() -> None:
-    field = _t40_field("S.....\n..#...\n......\n......", "stop-and-turn", 100.0, battery_wh=150.0)
+    field = t40_field("S.....\n..#...\n......\n......", "stop-and-turn", 100.0, battery_wh=150.0)
     order = _order(field)
     # without battery_wh the time split's sorties would be over the battery
     lifted = field.with_drone(dataclasses.replace(field.drone, battery_wh=None))
@@ -232,7 +213,7 @@ def test_time_split_past_its_deadline_keeps_the_battery_in_wh() -> None:
 
 
 def test_time_split_builds_no_energy_table_where_the_battery_does_not_bind() -> None:
-    field = _t40_field(ARTS[3], "stop-and-turn", 200.0, tank_l=10.0)
+    field = t40_field(ARTS[3], "stop-and-turn", 200.0, tank_l=10.0)
     order = _order(field)
     # the relaxation's sorties are within battery_wh: optimal even past the deadline
     tour, how = split_report(field, order, objective="time", deadline=0.0)
@@ -243,7 +224,7 @@ def test_time_split_builds_no_energy_table_where_the_battery_does_not_bind() -> 
 
 def test_estimated_build_time_grows_with_the_targets() -> None:
     small = _mission_field()
-    big = _t40_field("S" + "." * 39 + "\n" + ("." * 40 + "\n") * 9, "stop-and-turn", 600.0)
+    big = t40_field("S" + "." * 39 + "\n" + ("." * 40 + "\n") * 9, "stop-and-turn", 600.0)
     assert 0.0 < estimated_build_s(small) < estimated_build_s(big)
     assert split_time_s(big) > estimated_build_s(big)
 

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from conftest import every_split
+from conftest import T40_ARTS, every_split, t40_field, t40_orders
 from hypothesis import Phase, assume, given, settings
 from hypothesis import strategies as st
 
@@ -29,32 +28,13 @@ from planners.missions.splitting import (
     split_time_s,
 )
 
-ARTS = ["S..\n.#.\n...", "..S.\n....\n-#..", "S..#\n.#..", "S....\n....."]
+ARTS = T40_ARTS
 T40 = DroneSpec.preset("t40")
 
 
-def _t40_field(art: str, motion: str, rate: float, **drone: float | None) -> Field:
-    base = Field.from_ascii(art, cell_width_m=11.0).with_dose(rate)
-    return base.with_drone(dataclasses.replace(T40, motion=motion, **drone))
-
-
-@st.composite
-def small_cases(draw: st.DrawFn) -> tuple[Field, list[int]]:
-    art = draw(st.sampled_from(ARTS))
-    motion = draw(st.sampled_from(["paper", "stop-and-turn"]))
-    rate = draw(st.floats(200.0, 2500.0))
-    tank = draw(st.one_of(st.none(), st.floats(3.0, 40.0)))
-    battery = draw(st.one_of(st.none(), st.floats(8.0, 80.0)))
-    turnaround = draw(st.sampled_from([0.0, 60.0]))
-    try:
-        field = _t40_field(
-            art, motion, rate, tank_l=tank, battery_wh=battery, turnaround_s=turnaround
-        )
-    except ValueError:
-        field = _t40_field(art, motion, 200.0, tank_l=10.0, battery_wh=None)
-    rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
-    others = [int(t) for t in field.targets if t != field.start]
-    return field, [field.start, *(int(c) for c in rng.permutation(others))]
+def small_cases() -> st.SearchStrategy[tuple[Field, list[int]]]:
+    """Small T40 fields and random orders (:func:`conftest.t40_orders`)."""
+    return t40_orders(battery_optional=True)
 
 
 def _sorties_of(field: Field, tour: list[int]) -> list[list[int]]:
@@ -98,7 +78,7 @@ def test_split_within_a_window_equals_brute_force(
 
 def test_the_window_binds_on_these_orders() -> None:
     """The window test above is not vacuous: a window of 1 costs energy where the tank holds 3."""
-    field = _t40_field(ARTS[3], "stop-and-turn", 200.0, tank_l=10.0)
+    field = t40_field(ARTS[3], "stop-and-turn", 200.0, tank_l=10.0)
     order = [field.start, *(int(t) for t in field.targets if t != field.start)]
     assert energy_window(field, order) >= 3
     free = score_tour(field, split(field, order, objective="energy")).energy_wh
@@ -109,7 +89,7 @@ def test_the_window_binds_on_these_orders() -> None:
 
 @pytest.mark.parametrize("bad", [0, -2, 1.5, True, "3"])
 def test_a_bad_window_is_refused(bad: object) -> None:
-    field = _t40_field(ARTS[0], "paper", 200.0, tank_l=10.0)
+    field = t40_field(ARTS[0], "paper", 200.0, tank_l=10.0)
     order = [field.start, *(int(t) for t in field.targets if t != field.start)]
     with pytest.raises(ValueError, match="window"):
         split(field, order, objective="energy", window=bad)  # type: ignore[arg-type]
@@ -121,21 +101,14 @@ def _prefix_then(field: Field, part: list[int]) -> Iterator[list[int]]:
     head = [field.start]
     for cell in rest:
         head += [cell, field.start]
-    for mask in itertools.product([False, True], repeat=len(part) - 1):
-        tour = list(head)
-        for k, cell in enumerate(part):
-            tour.append(cell)
-            if k < len(part) - 1 and mask[k]:
-                tour.append(field.start)
-        tour.append(field.start)
-        yield tour
+    return every_split(field, [field.start, *part], head=head)
 
 
 @pytest.mark.parametrize("motion", ["paper", "stop-and-turn"])
 @pytest.mark.parametrize("seed", range(4))
 def test_split_part_equals_brute_force_inside_a_mission(motion: str, seed: int) -> None:
     rng = np.random.default_rng(seed)
-    field = _t40_field("S.....\n......", motion, 200.0, tank_l=8.0, battery_wh=60.0)
+    field = t40_field("S.....\n......", motion, 200.0, tank_l=8.0, battery_wh=60.0)
     others = [int(t) for t in field.targets if t != field.start]
     part = [int(c) for c in rng.permutation(others)[:6]]
     best, best_tour = np.inf, None
@@ -166,7 +139,7 @@ def test_split_part_equals_brute_force_inside_a_mission(motion: str, seed: int) 
 def _mission() -> tuple[Field, tuple[int, ...]]:
     """A T40 field of 60 targets and a serpentine mission split for time (several sorties)."""
     art = "S" + "." * 11 + "\n" + ("." * 12 + "\n") * 4
-    field = _t40_field(art, "stop-and-turn", 200.0, tank_l=20.0, battery_wh=400.0)
+    field = t40_field(art, "stop-and-turn", 200.0, tank_l=20.0, battery_wh=400.0)
     order = [field.start, *sorted(int(t) for t in field.targets if t != field.start)]
     return field, split(field, order, objective="time")
 
@@ -239,7 +212,7 @@ def test_a_resplit_in_a_tiny_time_is_valid_no_worse_and_says_what_ran(left_s: fl
 
 
 def test_the_estimates_see_the_order_and_the_window() -> None:
-    big = _t40_field("S" + "." * 39 + "\n" + ("." * 40 + "\n") * 9, "stop-and-turn", 600.0)
+    big = t40_field("S" + "." * 39 + "\n" + ("." * 40 + "\n") * 9, "stop-and-turn", 600.0)
     others = [int(t) for t in big.targets if t != big.start]
     rows = [big.start, *sorted(others)]  # straight rows of 40: runs cost more to build
     rng = np.random.default_rng(0)
@@ -254,7 +227,7 @@ def test_the_estimates_see_the_order_and_the_window() -> None:
 def _battery_field() -> Field:
     """A T40 field whose time split, the battery in Wh lifted, is over ``battery_wh``."""
     art = "S.....\n..#...\n......\n......"
-    return _t40_field(art, "stop-and-turn", 100.0, battery_wh=150.0)
+    return t40_field(art, "stop-and-turn", 100.0, battery_wh=150.0)
 
 
 def test_the_time_split_consults_the_order_estimate_before_building(
@@ -300,7 +273,7 @@ def test_the_time_split_repairs_its_sorties_over_the_battery_one_by_one(
 ) -> None:
     """No time for the whole order's table, time for each sortie's: each re-split exactly."""
     art = "S.....\n..#...\n......\n......"
-    field = _t40_field(art, "stop-and-turn", 100.0, battery_wh=40.0, tank_l=8.0)
+    field = t40_field(art, "stop-and-turn", 100.0, battery_wh=40.0, tank_l=8.0)
     order = [field.start, *(int(t) for t in field.targets if t != field.start)]
     optimal = score_tour(field, split(field, order, objective="time"))
     # a second per target: the whole order (23 s) is late for 18 s; each sortie (<= 8) fits
@@ -319,7 +292,7 @@ def test_the_time_split_repairs_its_sorties_over_the_battery_one_by_one(
 @pytest.mark.parametrize("battery_s", [None, 400.0])
 def test_no_time_for_any_sortie_s_table_cuts_at_the_battery(battery_s: float | None) -> None:
     art = "S.....\n..#...\n......\n......"
-    field = _t40_field(art, "stop-and-turn", 100.0, battery_wh=40.0, tank_l=8.0)
+    field = t40_field(art, "stop-and-turn", 100.0, battery_wh=40.0, tank_l=8.0)
     field = field.with_drone(dataclasses.replace(field.drone, battery_s=battery_s))
     order = [field.start, *(int(t) for t in field.targets if t != field.start)]
     tour, how = split_report(field, order, objective="time", deadline=0.0)

@@ -18,7 +18,7 @@ from agri_gym import DroneSpec, Field, score_tour
 from agri_gym.fleet import FleetSpec, score_fleet
 from agri_gym.generators import realistic_field
 from planners.base import PlanResult
-from planners.fleet import native
+from planners.fleet import native, score_fleet_plan
 from planners.fleet.quick_split import quick_mission, quick_split, sweep_order
 from planners.fleet.schedule import stagger_plan
 from planners.fleet.split import minmax_split
@@ -36,9 +36,7 @@ def field_20ha() -> Field:
 
 def _rescored(fld: Field, result: PlanResult, k: int) -> None:
     assert len(result.tours) == k and len(result.start_s) == k
-    score = score_fleet(
-        fld, result.tours, fleet=FleetSpec(k), start_s=result.start_s, launches_s=result.launches_s
-    )
+    score = score_fleet_plan(fld, result, FleetSpec(k))
     assert score.valid and not score.conflicts, score.problems[:3]
     assert result.info["feasible"] is True
 

@@ -21,6 +21,7 @@ from planners.fleet import (
     improve_pieces,
     minmax_split,
     piece_mission,
+    score_fleet_plan,
     stagger,
 )
 
@@ -170,13 +171,7 @@ def test_every_planner_plans_two_conflict_free_drones(name: str) -> None:
             pytest.skip(f"{name}: {exc}")
         assert len(result.tours) == 2 and len(result.start_s) == 2
         assert result.tour == result.tours[0]
-        score = score_fleet(
-            fld,
-            result.tours,
-            fleet=FleetSpec(2),
-            start_s=result.start_s,
-            launches_s=result.launches_s,
-        )
+        score = score_fleet_plan(fld, result, FleetSpec(2))
         assert score.valid and not score.conflicts, (name, score.problems)
         assert result.info["feasible"] is True
         assert result.info["makespan_s"] == pytest.approx(score.makespan_s)
@@ -194,11 +189,7 @@ def test_more_drones_cut_the_makespan() -> None:
     spans = []
     for k in (1, 2, 3):
         r = planners.plan_fleet(fld, "serpentine", k, seed=0, time_limit_s=5.0)
-        spans.append(
-            score_fleet(
-                fld, r.tours, fleet=FleetSpec(k), start_s=r.start_s, launches_s=r.launches_s
-            ).makespan_s
-        )
+        spans.append(score_fleet_plan(fld, r, FleetSpec(k)).makespan_s)
     assert spans[0] > spans[1] > spans[2]
     assert spans[0] / spans[1] > 1.6
 
@@ -244,9 +235,7 @@ def test_the_native_fleet_planners_plan_conflict_free_fleets(name: str, field_ki
     fld = FIELD_FOR[field_kind]
     result = planners.plan_fleet(fld, name, 3, seed=0, time_limit_s=3.0)
     assert len(result.tours) == 3 and result.planner == name
-    score = score_fleet(
-        fld, result.tours, fleet=FleetSpec(3), start_s=result.start_s, launches_s=result.launches_s
-    )
+    score = score_fleet_plan(fld, result, FleetSpec(3))
     assert score.valid and not score.conflicts, score.problems
     assert result.info["makespan_s"] == pytest.approx(score.makespan_s)
     with pytest.raises(ValueError, match="n_drones"):
@@ -273,9 +262,7 @@ def test_the_fleet_env_replays_a_plan_to_score_fleets_makespan(field_kind: str) 
     plan = planners.plan_fleet(fld, "serpentine", 2, seed=0, time_limit_s=3.0)
     env = AgriSprayFleetEnv(fld, n_drones=2, start_s=plan.start_s, launches_s=plan.launches_s)
     makespan = replay_fleet(env, plan.tours)
-    score = score_fleet(
-        fld, plan.tours, fleet=FleetSpec(2), start_s=plan.start_s, launches_s=plan.launches_s
-    )
+    score = score_fleet_plan(fld, plan, FleetSpec(2))
     assert makespan == pytest.approx(score.makespan_s, rel=1e-12)
     assert env.score is not None and env.score.valid
     assert [tuple(t) for t in env.fleet_tours()] == [tuple(t) for t in plan.tours]

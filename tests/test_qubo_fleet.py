@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 import planners
-from agri_gym import DroneSpec, Field, FleetSpec, score_fleet
+from agri_gym import DroneSpec, Field, FleetSpec
 from agri_gym.costs import travel_time_matrix
 from agri_gym.generators import random_irregular_field
 from planners.engine import engine_client
+from planners.fleet import score_fleet_plan
 from planners.fleet.qubo_fleet import DECOMPOSITION_PATH, NATIVE_PATH, QuboFleetPlanner
 from planners.qubo.fleet_model import (
     FLEET_MAX_TARGETS,
@@ -148,13 +149,7 @@ def test_make_qubo_plans_small_fleets_natively(field: Field, k_count: int) -> No
     assert result.info["fleet_qubo"]["num_variables"] >= (field.n_targets - 1) ** 2
     assert result.info["fleet_qubo"]["closed"] == field.drone.limited
     assert len(result.tours) == k_count
-    score = score_fleet(
-        field,
-        result.tours,
-        fleet=FleetSpec(k_count),
-        start_s=result.start_s,
-        launches_s=result.launches_s,
-    )
+    score = score_fleet_plan(field, result, FleetSpec(k_count))
     assert score.valid, score
     assert score.conflicts == ()
     assert result.info["feasible"] and result.info["conflicts"] == 0
@@ -172,13 +167,7 @@ def test_above_the_threshold_the_decomposition_runs() -> None:
     )
     assert result.info["fleet_path"] == DECOMPOSITION_PATH
     assert "fleet_qubo" not in result.info
-    score = score_fleet(
-        field,
-        result.tours,
-        fleet=FleetSpec(2),
-        start_s=result.start_s,
-        launches_s=result.launches_s,
-    )
+    score = score_fleet_plan(field, result, FleetSpec(2))
     assert score.valid and score.conflicts == ()
 
 
@@ -219,11 +208,5 @@ def test_amplify_ae_solves_the_fleet_model() -> None:
     )
     assert result.info["fleet_path"] == NATIVE_PATH
     assert result.info["fleet_qubo"]["backend"] == "amplify-ae"
-    score = score_fleet(
-        field,
-        result.tours,
-        fleet=FleetSpec(2),
-        start_s=result.start_s,
-        launches_s=result.launches_s,
-    )
+    score = score_fleet_plan(field, result, FleetSpec(2))
     assert score.valid and score.conflicts == ()

@@ -33,7 +33,13 @@ from planners.cli.outputs import (
     text_writer,
     write_outputs,
 )
-from planners.cli.planning import is_geo_token, planner_budget_s, print_field, refuse_left_out
+from planners.cli.planning import (
+    is_geo_token,
+    mission_options,
+    planner_budget_s,
+    print_field,
+    refuse_left_out,
+)
 
 __all__ = ["run_fleet_plan"]
 
@@ -107,18 +113,7 @@ def run_fleet_plan(args: argparse.Namespace, instance: Any, spec: Any, t_field: 
     # every drone's mission, built once for its files and the report (boundary files only)
     missions = None
     if is_geo_token(args.field):
-        missions = [
-            build_mission(
-                fld,
-                tour,
-                altitude_m=args.altitude,
-                firmware=args.firmware,
-                servo_channel=args.servo_channel,
-                servo_pwm_on=args.servo_pwm_on,
-                servo_pwm_off=args.servo_pwm_off,
-            )
-            for tour in tours
-        ]
+        missions = [build_mission(fld, tour, **mission_options(args)) for tour in tours]
     jobs: list[OutputJob] = []
     if args.report is not None and missions is not None:
         report = _fleet_report(fld, missions, score, fleet)
@@ -203,8 +198,7 @@ def _mission_jobs(
     for d, target in enumerate(fleet_mission_paths(path, len(tours))):
 
         def write_to(tmp: Path, tour: tuple[int, ...] = tours[d], built: Any = missions[d]) -> None:
-            write_mission(fld, tour, tmp, altitude_m=args.altitude, firmware=args.firmware,
-                          mission=built)  # fmt: skip
+            write_mission(fld, tour, tmp, mission=built, **mission_options(args))
 
         what = f" (drone {d + 1}, take-off {start_s[d]:.0f} s)"
         jobs.append(OutputJob(target, path.suffix, write_to, what))

@@ -28,6 +28,7 @@ __all__ = [
     "MAX_REPLANS",
     "is_geo_token",
     "load_instance",
+    "mission_options",
     "plan_field",
     "planner_budget_s",
     "print_field",
@@ -87,6 +88,17 @@ def planner_budget_s(args: argparse.Namespace) -> float | None:
     return args.time_limit  # type: ignore[no-any-return]
 
 
+def mission_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``build_mission``'s settings from the ``plan`` arguments (altitude, firmware, servo)."""
+    return {
+        "altitude_m": args.altitude,
+        "firmware": args.firmware,
+        "servo_channel": args.servo_channel,
+        "servo_pwm_on": args.servo_pwm_on,
+        "servo_pwm_off": args.servo_pwm_off,
+    }
+
+
 def plan_field(
     planner: Any, fld: Field, args: argparse.Namespace
 ) -> tuple[Any, tuple[Any, ...] | None, CoverageReport | None]:
@@ -110,15 +122,7 @@ def plan_field(
         tour = tuple(int(c) for c in result.tour)
         if not tour or not score_tour(fld, tour).valid:
             return result, None, None
-        mission = build_mission(
-            fld,
-            tour,
-            altitude_m=args.altitude,
-            firmware=args.firmware,
-            servo_channel=args.servo_channel,
-            servo_pwm_on=args.servo_pwm_on,
-            servo_pwm_off=args.servo_pwm_off,
-        )
+        mission = build_mission(fld, tour, **mission_options(args))
         report = mission_coverage(fld, mission[0], mission[2].left_out)
         over = max(report.sortie_time_s, default=0.0)
         if drone.battery_s is None or over <= drone.battery_s or attempt >= MAX_REPLANS:

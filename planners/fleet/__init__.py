@@ -19,6 +19,7 @@ from planners.fleet.planner import (
     giant_order,
     open_field,
     plan_from_pieces,
+    score_fleet_plan,
 )
 from planners.fleet.reserve import Reservation, reserve_plan
 from planners.fleet.schedule import stagger
@@ -47,5 +48,6 @@ __all__ = [
     "piece_mission",
     "plan_from_pieces",
     "reserve_plan",
+    "score_fleet_plan",
     "stagger",
 ]

@@ -60,6 +60,7 @@ __all__ = [
     "giant_order",
     "open_field",
     "plan_from_pieces",
+    "score_fleet_plan",
     "stagger_reserve_s",
 ]
 
@@ -96,6 +97,22 @@ class FleetPlan:
     score: FleetScore
     info: dict[str, Any]
     launches_s: tuple[tuple[float, ...], ...] = ()
+
+
+def score_fleet_plan(
+    field: Field, result: PlanResult, fleet: FleetSpec | None = None
+) -> FleetScore:
+    """:func:`agri_gym.score_fleet` of a fleet planner's result: its tours, take-offs and launches.
+
+    Args:
+        field: the field it was planned for.
+        result: the plan (``tours``, ``start_s``, ``launches_s``).
+        fleet: the rules to judge it by (default ``FleetSpec(len(result.tours))``).
+    """
+    spec = fleet if fleet is not None else FleetSpec(max(len(result.tours), 1))
+    return score_fleet(
+        field, result.tours, fleet=spec, start_s=result.start_s, launches_s=result.launches_s
+    )
 
 
 def check_fleet(n_drones: object, fleet: object) -> FleetSpec:
