@@ -11,7 +11,7 @@ time (``holds_s``).
 from __future__ import annotations
 
 import heapq
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 __all__ = ["StationSchedule", "separation_step_s", "station_schedule"]
@@ -52,6 +52,7 @@ def station_schedule(
     turnaround_s: float,
     slots: int,
     launches_s: Sequence[Sequence[float]] | None = None,
+    choose: Callable[[int, int, float], float] | None = None,
 ) -> StationSchedule:
     """Take-off and landing times of every sortie (the module docstring's rules).
 
@@ -61,6 +62,9 @@ def station_schedule(
         turnaround_s: the station's refill time.
         slots: drones refilled at once.
         launches_s: each drone's earliest take-off of each sortie (missing entries: none).
+        choose: ``choose(drone, sortie, ready)``, the take-off time (``>= ready``) of a sortie
+            whose drone is ready at ``ready``, asked in the queue's order, in place of
+            ``launches_s`` (a planner choosing launch times as the queue unfolds).
     """
     n = len(flights)
     takeoffs: list[list[float]] = [[] for _ in range(n)]
@@ -71,7 +75,9 @@ def station_schedule(
 
     def launch(d: int, k: int, ready: float) -> None:
         go = ready
-        if launches_s is not None and k < len(launches_s[d]):
+        if choose is not None:
+            go = max(ready, float(choose(d, k, ready)))
+        elif launches_s is not None and k < len(launches_s[d]):
             go = max(ready, float(launches_s[d][k]))
         holds[d] += go - ready
         takeoffs[d].append(go)

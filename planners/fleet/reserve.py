@@ -12,15 +12,16 @@ air: the hold is in its drone's time, and a sortie that would meet one in flight
 after it rather than staggering the whole drone.
 
 The candidate launches are the ready time, then a ladder of separation gaps after it
-(:data:`LADDER`, as the take-off stagger's), then the rungs between the last meeting one and
-the first clear one are bisected for an earlier clear one; past the last rung, the sortie
-waits until every sortie launched before it has landed (always clear).
+(:data:`planners.fleet.schedule.LADDER`, the take-off stagger's), then the rungs between the
+last meeting one and the first clear one are bisected for an earlier clear one; past the last
+rung, the sortie waits until every sortie launched before it has landed (always clear). The
+queue is the scorer's own (:func:`agri_gym.station.station_schedule`, each take-off chosen as
+it comes).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import heapq
 import math
 import time
 from collections.abc import Sequence
@@ -29,14 +30,13 @@ import numpy as np
 
 from agri_gym.field import Field
 from agri_gym.fleet import FleetScore, FleetSpec, score_fleet, sortie_tracks
-from agri_gym.station import separation_step_s
+from agri_gym.station import separation_step_s, station_schedule
+from planners.fleet.schedule import LADDER
 
-__all__ = ["CLEARANCE_M", "LADDER", "Reservation", "reserve_plan"]
+__all__ = ["CLEARANCE_M", "Reservation", "reserve_plan"]
 
 #: Metres kept beyond the separation (the scorer's own sampling differs in the last bits).
 CLEARANCE_M = 1e-6
-#: Separation gaps after the ready time tried as a sortie's launch.
-LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,8 +61,7 @@ class Reservation:
 class _Air:
     """Every drone's reserved positions on the check's time grid (NaN: on the ground)."""
 
-    def __init__(self, n_drones: int, step_s: float, separation_m: float) -> None:
-        self.step = step_s
+    def __init__(self, n_drones: int, separation_m: float) -> None:
         self.limit = separation_m + CLEARANCE_M
         self.xy = np.full((n_drones, 1024, 2), np.nan)
         self.end = 0  # one past the last reserved instant
@@ -118,36 +117,22 @@ def reserve_plan(
     gap = max(1, math.ceil(spec.separation_m / drone.speed_mps / step))  # instants
     # one instant past each landing too: the scorer's float grid may hold it (at the station)
     paths = [sortie_tracks(field, t, f, step) for t, f in zip(tours, flights, strict=True)]
-    air = _Air(k, step, spec.separation_m)
-    launches: list[list[float]] = [[] for _ in range(k)]
-    held = 0.0
-    free = [0.0] * spec.station_slots
-    heapq.heapify(free)
-    events: list[tuple[float, int, int]] = []
+    air = _Air(k, spec.separation_m)
 
-    def launch(d: int, s: int, ready: float) -> None:
-        nonlocal held
+    def choose(d: int, s: int, ready: float) -> float:
         path = paths[d][s]
         first = math.ceil(ready / step - 1e-9)
         if first * step < ready:  # the grid instant at or after ready, in the scorer's floats
             first += 1
         chosen = _first_clear(air, d, first, path, gap, deadline)
-        go = chosen * step
-        launches[d].append(go)
-        held += go - ready
         air.reserve(d, chosen, path)
-        heapq.heappush(events, (go + flights[d][s], d, s))
+        return chosen * step
 
-    for d in range(k):
-        launch(d, 0, 0.0)
-    while events:
-        landed, d, s = heapq.heappop(events)
-        if s + 1 >= len(flights[d]):
-            continue
-        begin = max(landed, heapq.heappop(free))
-        done = begin + drone.turnaround_s
-        heapq.heappush(free, done)
-        launch(d, s + 1, done)
+    # the scorer's own station queue, each take-off chosen as it comes
+    flown = station_schedule(flights, (0.0,) * k, turnaround_s=drone.turnaround_s,
+                             slots=spec.station_slots, choose=choose)  # fmt: skip
+    launches = flown.takeoffs_s
+    held = float(sum(flown.holds_s))
     starts = tuple(row[0] for row in launches)
     rows = tuple(tuple(row) for row in launches)
     score = score_fleet(field, list(tours), fleet=spec, start_s=starts, launches_s=rows)
