@@ -71,8 +71,9 @@ class RLPlanner:
         polish: ``"local-search"`` (the default): the canvas policy's best open
             path ends with the shared 2-opt / or-opt descent (:mod:`planners.rl.polish`, kept only
             where the field's own flight time says it is faster; ``info["polish"]``); ``None``:
-            the policy's tour as rolled out (the labelled variant ``rl-policy``). The physics
-            policy's tours (sorties inside) are not polished.
+            the policy's tour as rolled out (the labelled variant ``rl-policy``). A physics
+            policy's rollouts (sorties inside) are not descended; with the default, each one's
+            visiting order is also cut by the exact split (``info["resplit"]``).
 
     A physics policy (trained on ``observation="physics"``, :func:`physics_rollout`) flies the
     field's motion model and sorties itself (``handles_limits``): its action set holds the
@@ -185,12 +186,10 @@ class RLPlanner:
         deadline = None if limit is None else watch.started + 0.95 * limit
         t0 = time.perf_counter()
         tour, extra = physics_rollout(model, field, deadline=deadline, threads=self.threads)
-        resplit = [0]
-        if deadline is None or extra["appended_after_deadline"] or not tour:
-            best, _ = self._resplit(field, tour, deadline, resplit)
-            return best, {**extra, "rollouts": 1, "best": "greedy", "resplit": resplit[0]}
         need = time.perf_counter() - t0
-        best, best_s = self._resplit(field, tour, deadline, resplit)
+        best, best_s, resplit = self._resplit(field, tour, deadline)
+        if deadline is None or extra["appended_after_deadline"] or not tour:
+            return best, {**extra, "rollouts": 1, "best": "greedy", "resplit": resplit}
         label, rollouts = "greedy", 1
         rng = np.random.default_rng(seed)
         while time.perf_counter() + 1.2 * need <= deadline:
@@ -205,33 +204,33 @@ class RLPlanner:
             rollouts += 1
             if info["appended_after_deadline"] or not cand:
                 break
-            cand, value = self._resplit(field, cand, deadline, resplit)
+            cand, value, again = self._resplit(field, cand, deadline)
+            resplit += again
             if value < best_s:
                 best, best_s = cand, value
                 label = f"sampled (T={SAMPLE_TEMPERATURE}), rollout {rollouts}"
-        return best, {**extra, "rollouts": rollouts, "best": label, "resplit": resplit[0]}
+        return best, {**extra, "rollouts": rollouts, "best": label, "resplit": resplit}
 
     def _resplit(
-        self, field: Field, tour: tuple[int, ...], deadline: float | None, count: list[int]
-    ) -> tuple[tuple[int, ...], float]:
-        """A rollout and its mission time, or its order re-split where that is faster."""
+        self, field: Field, tour: tuple[int, ...], deadline: float | None
+    ) -> tuple[tuple[int, ...], float, int]:
+        """A rollout, its mission time and 0; or its order re-split, where faster, and 1."""
         own = score_tour(field, tour).mission_time_s if tour else float("inf")
         if self.polish is None or not tour or not field.drone.limited:
-            return tour, own
+            return tour, own, 0
         order = [field.start, *(int(c) for c in tour[1:] if c != field.start)]
         if len(order) != field.n_targets or (
             deadline is not None and time.perf_counter() + split_time_s(field, "time") > deadline
         ):
-            return tour, own
+            return tour, own, 0
         try:
             again = split(field, order, deadline=deadline)
         except ValueError:  # no split of this order fits the limits: the policy's own stands
-            return tour, own
+            return tour, own, 0
         score = score_tour(field, again)
         if score.valid and score.mission_time_s < own:
-            count[0] += 1
-            return again, score.mission_time_s
-        return tour, own
+            return again, score.mission_time_s, 1
+        return tour, own, 0
 
     def _plan_big(
         self,
