@@ -508,9 +508,8 @@ class GAPlanner:
         def plan_open(fld: Field, **kwargs: Any) -> PlanResult:
             return GAPlanner.plan(time_self, fld, **kwargs)
 
-        energy = sweep_energy
         sweeps = self.operators == "gx" and (
-            (field.drone.motion == "paper" and field.n_targets > SWEEP_MIN_TARGETS) or energy
+            (field.drone.motion == "paper" and field.n_targets > SWEEP_MIN_TARGETS) or sweep_energy
         )
         if not sweeps:
             result = route_first_split_second(plan_open, field, seed=seed, time_limit_s=limit)
@@ -520,7 +519,9 @@ class GAPlanner:
         budget = limit if limit is not None else default_budget_s(field.n_targets)
         result = plan_mission_by_sweep(
             field,
-            GALoops(self, 0 if seed is None else seed, objective="energy" if energy else "time"),
+            GALoops(
+                self, 0 if seed is None else seed, objective="energy" if sweep_energy else "time"
+            ),
             plan_open,
             name=self.name,
             seed=seed,
@@ -528,9 +529,9 @@ class GAPlanner:
             watch=watch,
             loop_kind="the long-tour GA, closed",
             params={**self.params, "time_limit_s": budget, "seed": seed},
-            objective="energy" if energy else "time",
+            objective="energy" if sweep_energy else "time",
         )
-        loops = "sortie energy (J)" if energy else "flight time of each loop"
+        loops = "sortie energy (J)" if sweep_energy else "flight time of each loop"
         swept = result.info.get("method") != "open path, split"
         fitness = f"sweep loops: {loops}" if swept else "flight time of the open path (split after)"
         return replace(result, info={**result.info, "fitness": fitness})
