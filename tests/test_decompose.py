@@ -210,3 +210,53 @@ def test_the_start_is_alone_at_every_level_of_a_loop() -> None:
         assert parent.size == size  # every item of this level has a parent
         assert np.sum(parent == parent[item]) == 1  # the start's item alone
         item, size = int(parent[item]), int(parent.max()) + 1
+
+
+def _track_field() -> Field:
+    """20x20 with a free track down column 12 and the start right of it."""
+    rows = []
+    for r in range(20):
+        row = ["."] * 20
+        row[12] = "-"
+        if r == 14:
+            row[17] = "S"
+        rows.append("".join(row))
+    return Field.from_ascii("\n".join(rows))
+
+
+def test_a_tile_cut_by_a_track_is_two_groups_and_joining_them_costs_a_cell() -> None:
+    from planners.decompose.run import DecompositionRun
+    from planners.decompose.tiles import gap_penalties, levels
+
+    field = _track_field()
+    parents = levels(field, 5, 25)
+    cells = np.asarray(field.targets)
+    rc = np.stack([cells // 20, cells % 20], axis=1)
+    groups = parents[0]
+    # 16 tiles; the four of columns 10-14 hold targets on both sides of the track: 20 groups
+    assert int(groups.max()) + 1 == 20
+    for g in range(20):
+        members = rc[groups == g]
+        assert len({tuple(t) for t in (members // 5).tolist()}) == 1  # one tile
+        assert len(set((members[:, 1] < 12).tolist())) == 1  # one side of the track
+    run = DecompositionRun(field, EngineSolver(), 1.0, 0, None, DecomposeSettings())
+    gap = gap_penalties(run, parents)[0]
+
+    def group_of(r: int, c: int) -> int:
+        return int(groups[int(field.target_position[r * 20 + c])])
+
+    # 5 m cells at 5 m/s: the best leg across the track is 10 m, 2 s, one cell over a step
+    assert gap(np.array([group_of(0, 11)]), np.array([group_of(0, 13)]))[0] == pytest.approx(1.0)
+    assert gap(np.array([group_of(0, 11)]), np.array([group_of(5, 11)]))[0] == 0.0
+    assert gap(np.array([group_of(0, 13)]), np.array([group_of(0, 15)]))[0] == 0.0
+    assert gap(np.array([group_of(0, 13)]), np.array([group_of(0, 13)]))[0] == 0.0
+
+
+def test_the_tour_crosses_a_track_twice_at_most_not_on_every_row_of_tiles() -> None:
+    """Before tiles were cut at the track the construction crossed it 3-4 times (394.4 s)."""
+    field = _track_field()
+    for seed in (0, 1):
+        cells, _ = decompose(field, EngineSolver(), time_limit_s=1.0, seed=seed)
+        col = np.asarray(cells) % 20
+        assert int(np.sum((col[:-1] < 12) != (col[1:] < 12))) <= 2
+        assert score_tour(field, cells).flight_time_s < 386.0

@@ -91,6 +91,11 @@ class PathCost:
             # loaded machine), before any budget is split, not inside the first timed call.
             field.leg_distances_m(field.targets[:1], field.targets[1:2])
 
+    def candidate_legs(self) -> tuple[IntArray, IntArray, FloatArray]:
+        """Every cached leg ``a -> b`` (each target to its nearest targets) and its time."""
+        n = max(self.n, 1)
+        return self._keys // n, self._keys % n, self._vals
+
     def pairs(self, a: ArrayLikeInt, b: ArrayLikeInt) -> FloatArray:
         """Leg time of each ``a[k] -> b[k]`` (0 where ``a[k] == b[k]``), any shape."""
         aa = np.asarray(a, dtype=np.int64)

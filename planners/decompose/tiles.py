@@ -13,29 +13,80 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from agri_gym.field import Field
 from planners.decompose.run import DecompositionRun
 from planners.decompose.subqubo import SubPath
 
-__all__ = ["centroids", "construct", "entries_exits", "isolate", "levels", "sweep_order"]
+__all__ = [
+    "GapPenalty",
+    "centroids",
+    "construct",
+    "entries_exits",
+    "gap_penalties",
+    "isolate",
+    "levels",
+    "sweep_order",
+    "tile_parts",
+]
 
 IntArray = NDArray[np.int64]
 
+#: Weight of a group pair's :class:`GapPenalty` against its centroid distance. Measured on ten
+#: fresh realistic 20x20 fields at 2 s (seeds from ``default_rng(2024)``, not those of any
+#: benchmark): 1, 2, 3, 5 and 6 all cut the track crossings; 3 was best by a little.
+GAP_WEIGHT = 3.0
+#: The top level's share of the construction time per item, against one per item below: one
+#: QUBO of at most ``block_size`` groups whose order every level below inherits (measured: 1 ->
+#: mean gap +0.62%, 10 -> +0.51%, 30 -> +0.44% on the same ten fields).
+TOP_WEIGHT = 30
+
 
 def levels(field: Field, tile: int, block_size: int) -> list[IntArray]:
-    """``parents[j][i]``: the level-(j+1) group of level-j item ``i`` (level 0 = targets)."""
+    """``parents[j][i]``: the level-(j+1) group of level-j item ``i`` (level 0 = targets).
+
+    A tile's targets that no unit step joins (a free track, a no-fly clump or the outline
+    between them) are separate groups: flown as one, their tile's path would cross the gap
+    inside, wherever the order above arrives, and a track crossed on every row of tiles costs
+    a cell's time each (measured on fresh realistic 20x20 fields: three crossings where the
+    best tour has one).
+    """
     cells = np.asarray(field.targets, dtype=np.int64)
     coords = np.stack([cells // field.cols, cells % field.cols], axis=1)
     parents: list[IntArray] = []
     while coords.shape[0] > block_size:
         key = (coords[:, 0] // tile) * (10**6) + coords[:, 1] // tile
+        if not parents:
+            key = key * cells.size + tile_parts(field, cells, key)
         uniq, parent = np.unique(key, return_inverse=True)
         parents.append(parent.astype(np.int64))
+        if not parents[1:]:
+            uniq = uniq // cells.size  # the next level groups the parts by their tile
         coords = np.stack([uniq // 10**6, uniq % 10**6], axis=1)
         if uniq.size == parent.size:  # pragma: no cover - tile >= 2 always merges
             break
     return parents
+
+
+def tile_parts(field: Field, cells: IntArray, key: IntArray) -> IntArray:
+    """The part of its tile each target is in: targets joined by unit steps inside the tile."""
+    n = cells.size
+    where = np.full(field.n_cells, -1, dtype=np.int64)
+    where[cells] = np.arange(n)
+    col = cells % field.cols
+    right = np.where(col + 1 < field.cols, where[np.minimum(cells + 1, field.n_cells - 1)], -1)
+    down = np.full(n, -1, dtype=np.int64)
+    below = cells + field.cols
+    inside = below < field.n_cells
+    down[inside] = where[below[inside]]
+    a = np.concatenate([np.arange(n)[right >= 0], np.arange(n)[down >= 0]])
+    b = np.concatenate([right[right >= 0], down[down >= 0]])
+    same = key[a] == key[b]
+    graph = coo_matrix((np.ones(int(same.sum())), (a[same], b[same])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    return np.asarray(labels, dtype=np.int64)
 
 
 def isolate(field: Field, parents: list[IntArray], item: int) -> list[IntArray]:
@@ -101,11 +152,58 @@ def centroids(field: Field, parents: list[IntArray]) -> list[NDArray[np.float64]
     return out
 
 
-def euclid_pair(cent: NDArray[np.float64], speed: float) -> Any:
+class GapPenalty:
+    """Extra time of the cheapest leg between two groups over a unit step, by group pair.
+
+    Centroid distances cannot see what joining two groups costs: across a free track the
+    best leg is two cells long, around a no-fly clump longer. Pairs with no cached leg
+    between them (groups apart by more than the candidate lists reach) get the largest.
+    """
+
+    def __init__(self, keys: IntArray, extra: NDArray[np.float64], n: int, far: float) -> None:
+        self.keys = keys
+        self.extra = extra
+        self.n = n
+        self.far = far
+
+    def __call__(self, a: IntArray, b: IntArray) -> NDArray[np.float64]:
+        """The penalty of each ``a[k] -> b[k]`` (0 where they are the same group)."""
+        key = (np.asarray(a, dtype=np.int64) * self.n + np.asarray(b, dtype=np.int64)).ravel()
+        out = np.full(key.size, self.far)
+        if self.keys.size:
+            at = np.minimum(np.searchsorted(self.keys, key), self.keys.size - 1)
+            hit = self.keys[at] == key
+            out[hit] = self.extra[at[hit]]
+        out[np.asarray(a).ravel() == np.asarray(b).ravel()] = 0.0
+        return out.reshape(np.broadcast_shapes(np.shape(a), np.shape(b)))
+
+
+def gap_penalties(run: DecompositionRun, parents: list[IntArray]) -> list[GapPenalty]:
+    """:class:`GapPenalty` of every level above the cells (``out[j]``: level ``j + 1``)."""
+    a, b, legs = run.cost.candidate_legs()
+    positive = legs[legs > 0]
+    unit = float(positive.min()) if positive.size else 0.0
+    far = float(positive.max()) - unit if positive.size else 0.0
+    out = []
+    for parent in parents:
+        a, b = parent[a], parent[b]
+        between = a != b
+        a, b, legs = a[between], b[between], legs[between]
+        n = int(parent.max()) + 1
+        keys = a * n + b
+        order = np.lexsort((legs, keys))
+        keys, first = np.unique(keys[order], return_index=True)
+        cheapest = legs[order][first]
+        out.append(GapPenalty(keys, np.maximum(cheapest - unit, 0.0), n, far))
+    return out
+
+
+def euclid_pair(cent: NDArray[np.float64], speed: float, gap: GapPenalty | None = None) -> Any:
     def pair(a: IntArray, b: IntArray) -> NDArray[np.float64]:
         a, b = np.broadcast_arrays(np.asarray(a), np.asarray(b))
         d = np.hypot(*(cent[a] - cent[b]).transpose(a.ndim, *range(a.ndim)))
-        return np.asarray(d / speed, dtype=np.float64)
+        cost = np.asarray(d / speed, dtype=np.float64)
+        return cost if gap is None else cost + GAP_WEIGHT * gap(a, b)
 
     return pair
 
@@ -131,9 +229,12 @@ def construct(run: DecompositionRun, closed: bool = False) -> IntArray:
         start_at.append(int(parent[start_at[-1]]))
     share = s.construct_share * run.remaining()
     weights = [max(1, int(cents[j].shape[0])) for j in range(n_levels + 1)]
+    weights[n_levels] *= TOP_WEIGHT
     top = n_levels
+    gaps = gap_penalties(run, parents)
     pair_of = [
-        run.cost.pairs if j == 0 else euclid_pair(cents[j], speed) for j in range(n_levels + 1)
+        run.cost.pairs if j == 0 else euclid_pair(cents[j], speed, gaps[j - 1])
+        for j in range(n_levels + 1)
     ]
 
     # Top level: one open path from the start's group.
