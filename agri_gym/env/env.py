@@ -279,6 +279,9 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             else CanvasObserver(self.canvas)
         )
         self.observation_space: spaces.Space[Any] = self._observer.space
+        self._window_observer = (
+            self._observer if isinstance(self._observer, WindowObserver) else None
+        )
         self._renderer: Any = None
         self._set_field(field)
         self._reset_state()
@@ -321,18 +324,10 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._cell_of_canvas = np.full(self.canvas[0] * self.canvas[1], -1, dtype=np.int64)
         self._cell_of_canvas[layout.canvas_of_cell] = np.arange(field.n_cells)
         self._station_action = int(layout.canvas_of_cell[field.start])
+        self._n_actions = len(self._target_of_canvas)
+        self._t_row, self._t_col = layout.target_row, layout.target_col
         self._observer.set_field(layout)
-
-    def _leg(self, prev: int, pos: int) -> float:
-        """Flight time (s) of the leg between two target positions."""
-        dense = self._dense
-        if dense is not None:
-            return float(dense[prev, pos])
-        local = self._observer.local_leg(prev, pos)
-        if local is not None:
-            return local
-        # one leg: the serial scalar path (no arrays, no thread pool, no cell checks)
-        return self._position_leg_m(prev, pos) / self._speed
+        self._local_leg = self._observer.local_leg
 
     def _reset_state(self) -> None:
         fld, layout = self.field, self._layout
@@ -431,11 +426,44 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Fly to the canvas cell ``action`` (see the class docstring)."""
         a = action if type(action) is int else _as_action(action)  # a plain int: the common case
-        target_of_canvas = self._target_of_canvas
-        pos = target_of_canvas[a] if a is not None and 0 <= a < len(target_of_canvas) else -1
+        pos = self._target_of_canvas[a] if a is not None and 0 <= a < self._n_actions else -1
         flight = self._flight
-        limited = flight is not None and flight.limited
-        energy_before = flight.energy_j if flight is not None else 0.0
+        moved_from = -1
+        if flight is not None:
+            moved_from, reward = self._flight_step(flight, a, pos)
+        elif pos >= 0 and self._uncovered[pos]:
+            moved_from = self._current_pos
+            reward = -self._fly(pos, a)  # type: ignore[arg-type]
+            self._last_invalid = False
+        else:
+            reward = -self._penalty
+            self._invalid += 1
+            self._last_invalid = True
+        self._steps += 1
+        terminated = self._n_uncovered == 0
+        truncated = not terminated and self._steps >= self.max_episode_steps
+        window = self._window_observer
+        if window is not None and self.render_mode != "human":
+            # the window reads three scalars of the state: building the whole state (a tuple
+            # of 14 and a tour view) would cost a tenth of the step
+            if moved_from >= 0:
+                window.advance(moved_from, pos)
+            obs = window.observe_at(self._current_pos, self._n_uncovered, self._heading)
+            return obs, reward, terminated, truncated, self._info()
+        state = self.state
+        if moved_from >= 0:
+            self._observer.moved(state, moved_from, pos)
+        if self.render_mode == "human":
+            self._render(state)
+        return self._observer.observe(state), reward, terminated, truncated, self._info()
+
+    def _flight_step(self, flight: FlightState, a: int | None, pos: int) -> tuple[int, float]:
+        """A step with a running flight (sorties, stop-and-turn or energy): (moved from, reward).
+
+        ``moved from`` is the target position the UAV left on a move to a target, else -1.
+        """
+        limited = flight.limited
+        energy_before = flight.energy_j
         moved_from = -1
         if limited and a is not None and a == self._station_action and self._mask[a]:
             reward = -self._return_to_station()
@@ -448,21 +476,19 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             reward = -self._penalty
             self._invalid += 1
             self._last_invalid = True
-        if self.reward_kind == "energy" and not self._last_invalid and flight is not None:
+        if self.reward_kind == "energy" and not self._last_invalid:
             reward = -(flight.energy_j - energy_before) / 3600.0
-        self._steps += 1
-        terminated = self._n_uncovered == 0
-        truncated = not terminated and self._steps >= self.max_episode_steps
-        state = self.state
-        if moved_from >= 0:
-            self._observer.moved(state, moved_from, pos)
-        if self.render_mode == "human":
-            self._render(state)
-        return self._observer.observe(state), reward, terminated, truncated, self._info()
+        return moved_from, reward
 
     def _fly(self, pos: int, action: int) -> float:
         prev = self._current_pos
-        leg = self._leg(prev, pos)
+        dense = self._dense
+        if dense is not None:
+            leg = float(dense[prev, pos])
+        else:
+            local = self._local_leg(prev, pos)
+            # else one leg: the serial scalar path (no arrays, no thread pool, no cell checks)
+            leg = self._position_leg_m(prev, pos) / self._speed if local is None else local
         self._uncovered[pos] = False
         self._n_uncovered -= 1
         self._mask[action] = False
@@ -526,7 +552,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
     def _set_heading(self, prev: int, pos: int) -> None:
         # The chord, not the last segment of an obstacle detour: that needs the leg's polyline
         # (field.leg_waypoints_m), a search over obstacle corners far too slow for every step.
-        rows, cols = self._layout.target_row, self._layout.target_col
+        rows, cols = self._t_row, self._t_col
         dx = cols[pos] - cols[prev]
         dy = rows[pos] - rows[prev]
         norm = math.hypot(dx, dy)

@@ -313,6 +313,10 @@ class WindowObserver:
         ``pos`` is where the leg ended; on a mission's last leg the UAV then flies home, so it
         need not be ``state.position``.
         """
+        self.advance(prev, pos)
+
+    def advance(self, prev: int, pos: int) -> None:
+        """:meth:`moved` without the state, which the window does not read (the env's step)."""
         p, rows, cols = self._half, self._target_row, self._target_col
         r, c = rows[pos] + p, cols[pos] + p
         pad = self._pad
@@ -320,14 +324,20 @@ class WindowObserver:
         pad[1, r, c] = 1.0
         pad[2, r, c] = 1.0
         pad[2, rows[prev] + p, cols[prev] + p] = 0.0
-        blocks, block_rc = self._block_of_target, self._block_rc
+        blocks, block_rc, summ, ucount = (
+            self._block_of_target,
+            self._block_rc,
+            self._summ,
+            self._ucount,
+        )
         block = blocks[pos]
-        self._cover_block(block)
-        summ = self._summ
         br, bc = block_rc[blocks[prev]]
         summ[3, br, bc] = 0.0
         br, bc = block_rc[block]
         summ[3, br, bc] = 1.0
+        # from the integer count, so the share never drifts by rounding
+        ucount[block] -= 1
+        summ[0, br, bc] = ucount[block] * self._weight[block]
 
     def local_leg(self, prev: int, pos: int) -> float | None:
         """The leg's time from the window table when ``pos`` lies in ``prev``'s window."""
@@ -340,15 +350,19 @@ class WindowObserver:
 
     def observe(self, state: EnvState) -> dict[str, Any]:
         """The observation."""
-        pos, k = state.position, self.window
-        r, c = self._target_row[pos], self._target_col[pos]
+        return self.observe_at(state.position, state.n_uncovered, state.heading)
+
+    def observe_at(self, position: int, n_uncovered: int, heading: np.ndarray) -> dict[str, Any]:
+        """:meth:`observe` from the three things of the state it reads (the env's step)."""
+        k = self.window
+        r, c = self._target_row[position], self._target_col[position]
         win = self._pad[:, r : r + k, c : c + k].copy()
         # the uncovered channel is 1 exactly on the targets still to spray: the leg times there
-        np.multiply(self._leg_channel[pos], win[0], out=win[5])
+        np.multiply(self._leg_channel[position], win[0], out=win[5])
         return {
             "window": win,
             "summary": self._summ.copy(),
-            "heading": state.heading.copy(),
-            "position": self._position_obs[pos].copy(),
-            "coverage": self._coverage_obs[state.n_uncovered].copy(),
+            "heading": heading.copy(),
+            "position": self._position_obs[position].copy(),
+            "coverage": self._coverage_obs[n_uncovered].copy(),
         }
