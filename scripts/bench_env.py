@@ -12,6 +12,20 @@ tours. Writes a JSON under ``results/``.
 
 Rates are given in wall time and per CPU-second of the stepping thread (``time.thread_time``):
 on a shared machine only the second is comparable between runs.
+
+Each env above is timed in one stretch, so a burst of another process's work during one env's
+stretch moves its ratio by a third. The interleaved section (``--blocks``, default 20, 0 to
+skip) is the robust figure: FrozenLake-v1, the 6x6 env and the scale field's window env under
+both policies (the same policies, field and observation as above), each stepped in
+``--blocks`` short blocks of ``--block-steps`` steps, taking turns (the order reversed every
+other block), their episodes running on across blocks. Per env it reports the median over
+blocks of steps per CPU-second; per AgriSpray env the ratio of FrozenLake's median to its
+median (the per-step cost ratio), the smallest, median and largest ratio of the blocks' pairs
+(block ``i`` of FrozenLake and block ``i`` of the env, timed a fraction of a second apart) and
+how many pairs are within the goal. The single-stretch figures are kept beside it.
+
+    PYTHONPATH=. OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_env.py \
+        --steps 30000 --tours 100 --scale-steps 30000 --canvas-steps 50 --blocks 20
 """
 
 from __future__ import annotations
@@ -19,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -32,38 +47,115 @@ from agri_gym.files import atomic_write_text
 from agri_gym.generators import parse_size, realistic_field, scale_suite
 
 
-def time_env(
-    env: gym.Env[Any, Any], steps: int, seed: int, masked: bool, local: int = 0
-) -> dict[str, float]:
-    """Steps/s of a random policy, resets included, in wall time and in this thread's CPU time.
+class Stepper:
+    """One env under one random policy, stepped in blocks; its episodes run on across blocks.
 
     ``masked``: uniform over the valid actions; ``local > 0``: uniform over the valid actions
     within ``local`` cells of the UAV (what a trained policy mostly does), any valid one when
-    none is left there. The CPU-time rate is the fair one on a shared machine.
+    none is left there; else uniform over the whole action space. Only ``env.step`` /
+    ``env.reset`` are timed, in wall time and in this thread's CPU time.
     """
-    rng = np.random.default_rng(seed)
-    base = env.unwrapped
-    t0 = time.perf_counter()
-    _, info = env.reset(seed=seed)
-    first_reset = time.perf_counter() - t0
-    wall = cpu = 0.0
-    resets = 0
-    for _ in range(steps):
-        n_actions = env.action_space.n  # type: ignore[attr-defined]
-        action = pick_action(rng, base, info, local) if masked else int(rng.integers(n_actions))
-        t0, c0 = time.perf_counter(), time.thread_time()
-        _, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
-            _, info = env.reset()
-            resets += 1
-        cpu += time.thread_time() - c0
-        wall += time.perf_counter() - t0
+
+    def __init__(self, env: gym.Env[Any, Any], seed: int, masked: bool, local: int = 0) -> None:
+        self.env, self.masked, self.local = env, masked, local
+        self.rng = np.random.default_rng(seed)
+        t0 = time.perf_counter()
+        _, self.info = env.reset(seed=seed)
+        self.first_reset_s = time.perf_counter() - t0
+
+    def run(self, steps: int) -> tuple[float, float, int]:
+        """Step ``steps`` times: (wall seconds, CPU seconds, resets)."""
+        env, rng, base, local = self.env, self.rng, self.env.unwrapped, self.local
+        info, n_actions = self.info, env.action_space.n  # type: ignore[attr-defined]
+        wall = cpu = 0.0
+        resets = 0
+        for _ in range(steps):
+            action = (
+                pick_action(rng, base, info, local) if self.masked else int(rng.integers(n_actions))
+            )
+            t0, c0 = time.perf_counter(), time.thread_time()
+            _, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                _, info = env.reset()
+                resets += 1
+            cpu += time.thread_time() - c0
+            wall += time.perf_counter() - t0
+        self.info = info
+        return wall, cpu, resets
+
+
+def time_env(
+    env: gym.Env[Any, Any], steps: int, seed: int, masked: bool, local: int = 0
+) -> dict[str, float]:
+    """Steps/s of a random policy (:class:`Stepper`) in one stretch, resets included.
+
+    In wall time and in this thread's CPU time; the CPU-time rate is the fair one on a shared
+    machine.
+    """
+    stepper = Stepper(env, seed, masked, local)
+    wall, cpu, resets = stepper.run(steps)
     return {
         "steps_per_s": steps / wall,
         "steps_per_cpu_s": steps / max(cpu, 1e-9),
-        "first_reset_s": first_reset,
+        "first_reset_s": stepper.first_reset_s,
         "resets": resets,
     }
+
+
+def interleaved(
+    steppers: dict[str, Stepper], blocks: int, steps: int, goals: dict[str, float]
+) -> dict[str, Any]:
+    """Step every env in turns, ``blocks`` blocks of ``steps`` steps (see the module docstring).
+
+    The first entry of ``steppers`` is the reference (FrozenLake); ``goals`` holds the ratio
+    goal of each other entry. Each stepper is warmed by ``min(steps, 500)`` untimed steps.
+    """
+    names = list(steppers)
+    for stepper in steppers.values():
+        stepper.run(min(steps, 500))
+    rates: dict[str, list[float]] = {name: [] for name in names}
+    for block in range(blocks):
+        for name in names if block % 2 == 0 else names[::-1]:
+            _, cpu, _ = steppers[name].run(steps)
+            rates[name].append(steps / max(cpu, 1e-9))
+    ref = names[0]
+    out: dict[str, Any] = {"blocks": blocks, "block_steps": steps, "reference": ref}
+    for name in names:
+        row: dict[str, Any] = {
+            "steps_per_cpu_s_median": statistics.median(rates[name]),
+            "steps_per_cpu_s_blocks": rates[name],
+        }
+        if name != ref:
+            pairs = [f / a for f, a in zip(rates[ref], rates[name], strict=True)]
+            row.update(
+                ratio_of_medians=statistics.median(rates[ref]) / row["steps_per_cpu_s_median"],
+                pair_ratio_min=min(pairs),
+                pair_ratio_median=statistics.median(pairs),
+                pair_ratio_max=max(pairs),
+                pairs_within_goal=sum(r <= goals[name] for r in pairs),
+                goal_ratio_at_most=goals[name],
+            )
+        out[name] = row
+    return out
+
+
+def print_interleaved(result: dict[str, Any]) -> None:
+    print(
+        f"interleaved: {result['blocks']} blocks of {result['block_steps']:,} steps per env, "
+        "in turns; steps per CPU-s, median over blocks"
+    )
+    for name, row in result.items():
+        if not isinstance(row, dict):
+            continue
+        line = f"  {name:34s}: {row['steps_per_cpu_s_median']:9,.0f}"
+        if "ratio_of_medians" in row:
+            line += (
+                f"; ratio {row['ratio_of_medians']:.2f} (block pairs {row['pair_ratio_min']:.2f}"
+                f" / {row['pair_ratio_median']:.2f} / {row['pair_ratio_max']:.2f} min / median / "
+                f"max, {row['pairs_within_goal']} of {result['blocks']} within "
+                f"{row['goal_ratio_at_most']:g})"
+            )
+        print(line)
 
 
 def pick_action(rng: np.random.Generator, base: Any, info: dict[str, Any], local: int) -> int:
@@ -111,7 +203,9 @@ def time_scorer(n_tours: int, seed: int) -> float:
     return n_tours / (time.perf_counter() - t0)
 
 
-def bench_scale(name: str, steps: int, canvas_steps: int, seed: int) -> dict[str, Any]:
+def bench_scale(
+    name: str, steps: int, canvas_steps: int, seed: int
+) -> tuple[dict[str, Any], Field]:
     t0 = time.perf_counter()
     field = scale_field(name)
     out: dict[str, Any] = {
@@ -149,7 +243,7 @@ def bench_scale(name: str, steps: int, canvas_steps: int, seed: int) -> dict[str
             f"{name} {mode:6s} {policy:7s}: {extra}{row['steps_per_s']:9,.0f} steps/s wall, "
             f"{row['steps_per_cpu_s']:9,.0f} per CPU-s ({n} steps)"
         )
-    return out
+    return out, field
 
 
 def main() -> None:
@@ -160,10 +254,16 @@ def main() -> None:
     parser.add_argument("--canvas-steps", type=int, default=300, help="canvas mode at scale")
     parser.add_argument("--tours", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--blocks", type=int, default=20, help="interleaved blocks; 0 to skip")
+    parser.add_argument("--block-steps", type=int, default=1500, help="steps per env per block")
     parser.add_argument("--out", type=Path, default=Path("results/bench_env.json"))
     args = parser.parse_args()
-    if min(args.steps, args.tours, args.scale_steps, args.canvas_steps) <= 0:
-        parser.error("--steps, --scale-steps, --canvas-steps and --tours must be positive")
+    if min(args.steps, args.tours, args.scale_steps, args.canvas_steps, args.block_steps) <= 0:
+        parser.error(
+            "--steps, --scale-steps, --canvas-steps, --tours and --block-steps must be positive"
+        )
+    if args.blocks < 0:
+        parser.error("--blocks must be non-negative")
 
     time_env(gym.make("AgriSpray-v0"), 500, args.seed, masked=True)  # warm caches and imports
     agri_run = time_env(gym.make("AgriSpray-v0"), args.steps, args.seed, masked=True)
@@ -199,10 +299,36 @@ def main() -> None:
         "gymnasium": gym.__version__,
         "agri_gym": agri_gym.__version__,
     }
+    steppers = {
+        "FrozenLake-v1": Stepper(gym.make("FrozenLake-v1"), args.seed, masked=False),
+        "AgriSpray-v0 6x6": Stepper(gym.make("AgriSpray-v0"), args.seed, masked=True),
+    }
+    goals = {"AgriSpray-v0 6x6": 2.0}
     if args.scale != "none":
-        scale = bench_scale(args.scale, args.scale_steps, args.canvas_steps, args.seed)
-        scale["goals"] = {"reset_s_at_most": 1.0, "window_steps_per_s_at_least": 20_000}
+        scale, field = bench_scale(args.scale, args.scale_steps, args.canvas_steps, args.seed)
+        scale["goals"] = {
+            "reset_s_at_most": 0.1,
+            "window_steps_per_s_at_least": 20_000,
+            "window_cost_ratio_to_frozenlake_at_most": 3.0,
+        }
+        # the single-stretch figure (FrozenLake's one stretch above against each policy's)
+        for policy in ("uniform", "local"):
+            row = scale[f"window_{policy}"]
+            row["cost_ratio_to_frozenlake_cpu"] = frozen["steps_per_cpu_s"] / row["steps_per_cpu_s"]
+        print(
+            f"{args.scale} window per-step cost ratio to FrozenLake (CPU, one stretch each): "
+            f"uniform {scale['window_uniform']['cost_ratio_to_frozenlake_cpu']:.2f}, "
+            f"local {scale['window_local']['cost_ratio_to_frozenlake_cpu']:.2f} (goal <= 3.0)"
+        )
         result["scale"] = scale
+        for policy, local in (("uniform", 0), ("local 7", 7)):
+            name = f"{args.scale} window {policy}"
+            env = gym.make("AgriSpray-v0", field=field, observation="window")
+            steppers[name] = Stepper(env, args.seed, masked=True, local=local)
+            goals[name] = 3.0
+    if args.blocks:
+        result["interleaved"] = interleaved(steppers, args.blocks, args.block_steps, goals)
+        print_interleaved(result["interleaved"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out, json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")
