@@ -21,8 +21,10 @@ both policies (the same policies, field and observation as above), each stepped 
 other block), their episodes running on across blocks. Per env it reports the median over
 blocks of steps per CPU-second; per AgriSpray env the ratio of FrozenLake's median to its
 median (the per-step cost ratio), the smallest, median and largest ratio of the blocks' pairs
-(block ``i`` of FrozenLake and block ``i`` of the env, timed a fraction of a second apart) and
-how many pairs are within the goal. The single-stretch figures are kept beside it.
+(block ``i`` of FrozenLake and block ``i`` of the env, timed a fraction of a second apart),
+how many pairs are within the goal, and the ratio of the fastest blocks (FrozenLake's fastest
+over the env's fastest: the blocks no burst slowed, the steadiest figure from run to run). The
+single-stretch figures are kept beside it.
 
     PYTHONPATH=. OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_env.py \
         --steps 30000 --tours 100 --scale-steps 30000 --canvas-steps 50 --blocks 20
@@ -132,6 +134,8 @@ def interleaved(
                 pair_ratio_min=min(pairs),
                 pair_ratio_median=statistics.median(pairs),
                 pair_ratio_max=max(pairs),
+                # the blocks a burst spared: the steadiest figure on a shared machine
+                ratio_of_fastest=max(rates[ref]) / max(rates[name]),
                 pairs_within_goal=sum(r <= goals[name] for r in pairs),
                 goal_ratio_at_most=goals[name],
             )
@@ -153,7 +157,7 @@ def print_interleaved(result: dict[str, Any]) -> None:
                 f"; ratio {row['ratio_of_medians']:.2f} (block pairs {row['pair_ratio_min']:.2f}"
                 f" / {row['pair_ratio_median']:.2f} / {row['pair_ratio_max']:.2f} min / median / "
                 f"max, {row['pairs_within_goal']} of {result['blocks']} within "
-                f"{row['goal_ratio_at_most']:g})"
+                f"{row['goal_ratio_at_most']:g}; fastest blocks {row['ratio_of_fastest']:.2f})"
             )
         print(line)
 
