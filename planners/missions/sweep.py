@@ -56,6 +56,10 @@ __all__ = [
 #: on the missions suite 5 s of search took qubo's 30 s missions from +0.7..+2.6% to
 #: -0.0..+0.5% of PyVRP.
 POLISH_SWEEP_SHARE = 0.65
+#: Where the classical search over sorties ends, as a share of the budget: its moves check the
+#: clock one by one and what follows it (the result's assembly) takes milliseconds, so it may
+#: run later than the sweep's QUBO calls, whose last call can overrun its slot.
+SEARCH_END_SHARE = 0.98
 
 #: Fields of at most this many targets plan their open path and split it instead (``sa``,
 #: ``ga``): a sweep of a handful of targets has nothing to gain.
@@ -198,7 +202,8 @@ def plan_by_sweep(
 
     ``polish="local-search"`` (the labelled classical variant): the sweep ends at
     :data:`POLISH_SWEEP_SHARE` of the budget and
-    :func:`~planners.missions.sortie_search.improve_mission` has the rest to 95%; ``info["polish"]``
+    :func:`~planners.missions.sortie_search.improve_mission` has the rest to
+    :data:`SEARCH_END_SHARE`; ``info["polish"]``
     reports its gain. Its time is not solver time. ``objective``: what picks the sweep's ``K``
     (:func:`sweep_mission`).
     """
@@ -213,7 +218,7 @@ def plan_by_sweep(
     sweep_info.update(info, loop_subproblems=plan_loop.records)
     if tour and searches:
         tour, sweep_info["polish"] = improve_mission(
-            field, tour, deadline=watch.started + 0.95 * budget_s, seed=plan_loop.seed
+            field, tour, deadline=watch.started + SEARCH_END_SHARE * budget_s, seed=plan_loop.seed
         )
     if tour:
         return PlanResult(tour, watch.wall_s, plan_loop.solver_s, name, sweep_info)
