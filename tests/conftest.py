@@ -6,6 +6,7 @@ import contextlib
 import dataclasses
 import itertools
 import os
+import signal
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -126,3 +127,13 @@ def t40_orders(draw: st.DrawFn, battery_optional: bool = True) -> tuple[Field, l
     rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
     others = [int(t) for t in field.targets if t != field.start]
     return field, [field.start, *(int(c) for c in rng.permutation(others))]
+
+
+def sigint_as_from_a_terminal() -> None:
+    """A child's ``preexec_fn``: SIGINT delivered as a terminal's Ctrl-C delivers it.
+
+    A suite started in the background (``cmd &`` in a script, ``nohup``) hands its children
+    SIGINT ignored (POSIX), and a Python started so installs no KeyboardInterrupt: the Ctrl-C
+    tests would then see the run finish instead of stop.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import sigint_as_from_a_terminal
 
 from agri_gym import Field
 from agri_gym import files as atomic
@@ -456,6 +457,7 @@ def test_ctrl_c_during_plan_says_one_line_and_writes_nothing(tmp_path: Path, pla
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
+        preexec_fn=sigint_as_from_a_terminal,
         start_new_session=True,  # its own process group: Ctrl-C reaches all of it, as in a shell
     )
     assert proc.stdout is not None and proc.stdout.readline().startswith("field: 12x12")
@@ -477,6 +479,7 @@ def test_ctrl_c_during_bench_keeps_rows_and_the_last_tables(tmp_path: Path) -> N
     before = rows_path.read_bytes().count(b"\n")
     proc = subprocess.Popen(
         argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+        preexec_fn=sigint_as_from_a_terminal,
         start_new_session=True,
     )  # fmt: skip
     _rows_when(rows_path, before + 3, proc)

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import sigint_as_from_a_terminal
 
 from agri_gym import Field, score_tour
 from planners import bench
@@ -195,6 +196,7 @@ def test_ctrl_c_keeps_finished_rows_and_rerun_resumes(tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        preexec_fn=sigint_as_from_a_terminal,
     )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:

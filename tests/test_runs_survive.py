@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import shared_data
+from conftest import shared_data, sigint_as_from_a_terminal
 
 import planners
 from agri_gym import DroneSpec, Field, score_tour
@@ -312,6 +312,7 @@ def _interrupt_plan(tmp_path: Path, planner: str) -> tuple[int | None, str]:
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
+        preexec_fn=sigint_as_from_a_terminal,
         start_new_session=True,  # its own process group: Ctrl-C reaches all of it, as in a shell
     )
     assert proc.stdout is not None and proc.stdout.readline().startswith("field: 30x30")
@@ -346,6 +347,7 @@ def test_ctrl_c_during_a_serial_bench_keeps_whole_rows(tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
+        preexec_fn=sigint_as_from_a_terminal,
         start_new_session=True,
     )
     _wait_rows(rows_path, 2, proc)
