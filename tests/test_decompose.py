@@ -260,3 +260,22 @@ def test_the_tour_crosses_a_track_twice_at_most_not_on_every_row_of_tiles() -> N
         col = np.asarray(cells) % 20
         assert int(np.sum((col[:-1] < 12) != (col[1:] < 12))) <= 2
         assert score_tour(field, cells).flight_time_s < 386.0
+
+
+def test_a_one_cell_pocket_joins_the_tile_it_opens_into() -> None:
+    """(5, 4) opens only upwards, into the tile above: alone it would be a dead-end group."""
+    from planners.decompose.tiles import levels
+
+    rows = ["." * 10 for _ in range(10)]
+    grid = [list(r) for r in rows]
+    for r, c in ((5, 3), (6, 4), (5, 5)):
+        grid[r][c] = "#"
+    field = Field.from_ascii("\n".join("".join(r) for r in grid))
+    group = levels(field, 5, 25)[0]
+
+    def of(r: int, c: int) -> int:
+        return int(group[int(field.target_position[r * 10 + c])])
+
+    assert of(5, 4) == of(4, 4) == of(0, 0)
+    assert of(5, 4) != of(6, 3)  # its own tile's part stays apart
+    assert int(group.max()) + 1 == 4  # no group of its own: the four tiles

@@ -42,6 +42,11 @@ GAP_WEIGHT = 3.0
 #: QUBO of at most ``block_size`` groups whose order every level below inherits (measured: 1 ->
 #: mean gap +0.62%, 10 -> +0.51%, 30 -> +0.44% on the same ten fields).
 TOP_WEIGHT = 30
+#: Parts of a tile this small join a neighbouring tile's part (:func:`tile_parts`). Measured on
+#: ten more fresh 20x20 fields (``default_rng(2026)``): 1 fixed the one 11 s jump out of a
+#: one-cell pocket and moved nothing else; 2 and 5 (strips along a track joined too) were
+#: worse on the first ten (mean +0.64% and +0.59-0.70% against +0.46-0.53%).
+SMALL_PART = 1
 
 
 def levels(field: Field, tile: int, block_size: int) -> list[IntArray]:
@@ -51,7 +56,8 @@ def levels(field: Field, tile: int, block_size: int) -> list[IntArray]:
     between them) are separate groups: flown as one, their tile's path would cross the gap
     inside, wherever the order above arrives, and a track crossed on every row of tiles costs
     a cell's time each (measured on fresh realistic 20x20 fields: three crossings where the
-    best tour has one).
+    best tour has one). A part of at most :data:`SMALL_PART` targets joins the part of a
+    neighbouring tile it shares the most unit steps with (see :func:`tile_parts`).
     """
     cells = np.asarray(field.targets, dtype=np.int64)
     coords = np.stack([cells // field.cols, cells % field.cols], axis=1)
@@ -59,7 +65,8 @@ def levels(field: Field, tile: int, block_size: int) -> list[IntArray]:
     while coords.shape[0] > block_size:
         key = (coords[:, 0] // tile) * (10**6) + coords[:, 1] // tile
         if not parents:
-            key = key * cells.size + tile_parts(field, cells, key)
+            part, key = tile_parts(field, cells, key, SMALL_PART)
+            key = key * cells.size + part
         uniq, parent = np.unique(key, return_inverse=True)
         parents.append(parent.astype(np.int64))
         if not parents[1:]:
@@ -70,8 +77,18 @@ def levels(field: Field, tile: int, block_size: int) -> list[IntArray]:
     return parents
 
 
-def tile_parts(field: Field, cells: IntArray, key: IntArray) -> IntArray:
-    """The part of its tile each target is in: targets joined by unit steps inside the tile."""
+def tile_parts(
+    field: Field, cells: IntArray, key: IntArray, small: int
+) -> tuple[IntArray, IntArray]:
+    """The part each target is in and that part's tile key.
+
+    A part is the targets of one tile joined by unit steps inside it. A part of at most
+    ``small`` targets with a unit step into another tile's part joins the one it shares the
+    most steps with: alone it is a group the order above can only enter and leave through
+    that neighbour, which a path over groups cannot do (a one-cell pocket of a no-fly clump
+    was left by an 11 s jump on a fresh 20x20 field); inside the neighbour's block the QUBO
+    flies it as a dead end.
+    """
     n = cells.size
     where = np.full(field.n_cells, -1, dtype=np.int64)
     where[cells] = np.arange(n)
@@ -85,8 +102,28 @@ def tile_parts(field: Field, cells: IntArray, key: IntArray) -> IntArray:
     b = np.concatenate([right[right >= 0], down[down >= 0]])
     same = key[a] == key[b]
     graph = coo_matrix((np.ones(int(same.sum())), (a[same], b[same])), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
-    return np.asarray(labels, dtype=np.int64)
+    _, found = connected_components(graph, directed=False)
+    part = np.asarray(found, dtype=np.int64)
+    size = np.bincount(part)
+    # the steps between parts, both ways round, counted per (small part, neighbour) pair
+    pa, pb = part[a[~same]], part[b[~same]]
+    src, dst = np.concatenate([pa, pb]), np.concatenate([pb, pa])
+    keep = size[src] <= small
+    src, dst = src[keep], dst[keep]
+    joined = part.copy()
+    part_key = np.zeros(size.size, dtype=np.int64)
+    part_key[part] = key
+    if src.size:
+        pairs, count = np.unique(src * size.size + dst, return_counts=True)
+        # per small part the neighbour of most steps (ties: the lower id, as np.unique sorts)
+        order = np.lexsort((-count, pairs // size.size))
+        first = np.unique((pairs // size.size)[order], return_index=True)[1]
+        best = pairs[order][first]
+        into = np.arange(size.size)
+        into[best // size.size] = best % size.size
+        # one hop: a small part joins its neighbour as it was, never a chain of small parts
+        joined = into[part]
+    return joined, part_key[joined]
 
 
 def isolate(field: Field, parents: list[IntArray], item: int) -> list[IntArray]:
