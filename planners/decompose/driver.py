@@ -1,9 +1,10 @@
 """The decomposition: blocks ordered by QUBOs, then windows revised by QUBOs.
 
 Stage 1, blocks (construction). The targets are grouped into square tiles of ``tile`` x
-``tile`` cells (at most ``tile ** 2`` targets each), tiles into tiles of tiles, and so on until
-one level has at most ``block_size`` groups. The top level is ordered by one open-path QUBO
-from the start's group (pair cost: distance between the groups' centroids). Going down, each
+``tile`` cells (a tile's targets that no unit step joins in separate groups), tiles into tiles
+of tiles, and so on until one level has at most ``block_size`` groups. The top level is ordered
+by one open-path QUBO from the start's group (pair cost: distance between the groups' centroids
+and what joining them costs beyond a unit step; :mod:`planners.decompose.tiles`). Going down, each
 ordered group gets an entry (the child nearest the previous group's exit) and an exit (its
 child nearest the next group, not its entry), and all groups of a level are solved together in
 one batched QUBO, each as an open path from its entry to its exit (the last one open-ended).

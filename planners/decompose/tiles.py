@@ -1,8 +1,10 @@
 """Stage 1 of the decomposition: tiles of tiles, and the tour built from their block QUBOs.
 
-Targets are grouped into square tiles of ``tile`` cells a side, tiles into tiles of tiles, up
-to one group. Going down from the top, each level's groups are ordered by one open-path QUBO
-(pair cost: distance between the groups' centroids); each group's children are then ordered
+Targets are grouped into square tiles of ``tile`` cells a side (a tile's parts that no unit
+step joins apart, :func:`tile_parts`), tiles into tiles of tiles, up to one group. Going down
+from the top, each level's groups are ordered by one open-path QUBO (pair cost: distance
+between the groups' centroids plus :class:`GapPenalty`, what joining them costs beyond a unit
+step); each group's children are then ordered
 between an entry and an exit child chosen next to the neighbouring groups (of the chessboard
 parity a unit-step path needs, at the cell level).
 """
@@ -42,10 +44,11 @@ GAP_WEIGHT = 3.0
 #: QUBO of at most ``block_size`` groups whose order every level below inherits (measured: 1 ->
 #: mean gap +0.62%, 10 -> +0.51%, 30 -> +0.44% on the same ten fields).
 TOP_WEIGHT = 30
-#: Parts of a tile this small join a neighbouring tile's part (:func:`tile_parts`). Measured on
-#: ten more fresh 20x20 fields (``default_rng(2026)``): 1 fixed the one 11 s jump out of a
-#: one-cell pocket and moved nothing else; 2 and 5 (strips along a track joined too) were
-#: worse on the first ten (mean +0.64% and +0.59-0.70% against +0.46-0.53%).
+#: Parts of a tile this small join a neighbouring tile's part (:func:`tile_parts`). 1 removed
+#: an 11 s jump out of a one-cell pocket on a field of the fresh-field benchmark and left the
+#: mean of ten more fresh 20x20 fields (``default_rng(2026)``) as it was (+0.55%); 2 and 5
+#: (strips along a track joined too) were no better (2: +0.64% on the first ten; 5 with the
+#: tile grid shifted to cut the fewest steps: +0.55% / +0.63% over 20 fields x 2 seeds).
 SMALL_PART = 1
 
 
