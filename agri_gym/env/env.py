@@ -432,13 +432,10 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         if flight is not None:
             moved_from, reward = self._flight_step(flight, a, pos)
         elif pos >= 0 and self._uncovered[pos]:
-            moved_from = self._current_pos
-            reward = -self._fly(pos, a)  # type: ignore[arg-type]
+            moved_from, reward = self._current_pos, -self._fly(pos, a)  # type: ignore[arg-type]
             self._last_invalid = False
         else:
-            reward = -self._penalty
-            self._invalid += 1
-            self._last_invalid = True
+            reward = self._refuse()
         self._steps += 1
         terminated = self._n_uncovered == 0
         truncated = not terminated and self._steps >= self.max_episode_steps
@@ -469,16 +466,19 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             reward = -self._return_to_station()
             self._last_invalid = False
         elif pos >= 0 and self._uncovered[pos] and (not limited or self._mask[a]):
-            moved_from = self._current_pos
-            reward = -self._fly(pos, a)  # type: ignore[arg-type]
+            moved_from, reward = self._current_pos, -self._fly(pos, a)  # type: ignore[arg-type]
             self._last_invalid = False
         else:
-            reward = -self._penalty
-            self._invalid += 1
-            self._last_invalid = True
+            reward = self._refuse()
         if self.reward_kind == "energy" and not self._last_invalid:
             reward = -(flight.energy_j - energy_before) / 3600.0
         return moved_from, reward
+
+    def _refuse(self) -> float:
+        """An action that flies nowhere: counted, and its reward (minus the penalty)."""
+        self._invalid += 1
+        self._last_invalid = True
+        return -self._penalty
 
     def _fly(self, pos: int, action: int) -> float:
         prev = self._current_pos
