@@ -15,30 +15,15 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 import gymnasium as gym
-import numpy as np
-from bench_env import pick_action, scale_field  # the sibling script: same field, same policy
+from bench_env import Stepper, scale_field  # the sibling script: same field, same policy
 
 
 def block_times_us(env: gym.Env, blocks: int, block: int, seed: int, local: int) -> list[float]:
     """Microseconds of thread CPU time per step in each block, sorted."""
-    rng = np.random.default_rng(seed)
-    base = env.unwrapped
-    _, info = env.reset(seed=seed)
-    out = []
-    for _ in range(blocks):
-        cpu = 0.0
-        for _ in range(block):
-            action = pick_action(rng, base, info, local)
-            c0 = time.thread_time()
-            _, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                _, info = env.reset()
-            cpu += time.thread_time() - c0
-        out.append(cpu / block * 1e6)
-    return sorted(out)
+    stepper = Stepper(env, seed, masked=True, local=local)
+    return sorted(stepper.run(block)[1] / block * 1e6 for _ in range(blocks))
 
 
 def main() -> None:

@@ -10,7 +10,6 @@ import signal
 from collections.abc import Iterator
 from pathlib import Path
 
-# Keep hypothesis quick and reproducible in CI.
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
@@ -19,6 +18,7 @@ from hypothesis import strategies as st
 from agri_gym import DroneSpec, Field
 from agri_gym.public_data import ENV_VAR, find_dataset, shared_root
 
+# Keep hypothesis quick and reproducible in CI.
 settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True)
 settings.register_profile("dev", max_examples=60, deadline=None)
 # The fuzzing's deep run (tests/test_fuzz_core.py, -m slow): 10,000 examples an entry point.

@@ -297,16 +297,19 @@ def fleet_coverage(
     """
     if len(missions) == 0:
         raise ValueError("fleet_coverage: no mission")
-    paths = [path_of_mission(fld, items) for items in missions]
-    points, spray, sortie, stops = [paths[0].points], [paths[0].spray], [paths[0].sortie], []
-    stops.append(paths[0].stops)
-    first = int(paths[0].sortie.max(initial=-1)) + 1
-    for path in paths[1:]:
-        # the join: from the last drone's station to this one's, no spray, in its first sortie
+    points, spray, sortie, stops = [], [], [], []
+    first = 0  # the joined path's sortie number of this drone's first sortie
+    for d, items in enumerate(missions):
+        path = path_of_mission(fld, items)
         points.append(path.points)
-        spray.append(np.concatenate([[False], path.spray]))
-        sortie.append(np.concatenate([[first], path.sortie + first]))
         stops.append(path.stops)
+        if d == 0:
+            spray.append(path.spray)
+            sortie.append(path.sortie)
+        else:
+            # the join: from the last drone's station to this one's, no spray, in its first sortie
+            spray.append(np.concatenate([[False], path.spray]))
+            sortie.append(np.concatenate([[first], path.sortie + first]))
         first += int(path.sortie.max(initial=-1)) + 1
     joined = FlightPath(
         np.concatenate(points),

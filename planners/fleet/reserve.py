@@ -132,11 +132,9 @@ def reserve_plan(
     flown = station_schedule(flights, (0.0,) * k, turnaround_s=drone.turnaround_s,
                              slots=spec.station_slots, choose=choose)  # fmt: skip
     launches = flown.takeoffs_s
-    held = float(sum(flown.holds_s))
     starts = tuple(row[0] for row in launches)
-    rows = tuple(tuple(row) for row in launches)
-    score = score_fleet(field, list(tours), fleet=spec, start_s=starts, launches_s=rows)
-    return Reservation(starts, rows, score, held, time.perf_counter() - t0)
+    score = score_fleet(field, list(tours), fleet=spec, start_s=starts, launches_s=launches)
+    return Reservation(starts, launches, score, float(sum(flown.holds_s)), time.perf_counter() - t0)
 
 
 def _first_clear(

@@ -42,6 +42,7 @@ from agri_gym.tour import as_tour
 __all__ = [
     "OBJECTIVES",
     "battery_may_bind",
+    "battery_reach_m",
     "check_objective",
     "energy_window",
     "field_window",
@@ -119,8 +120,7 @@ def field_window(field: Field) -> int:
     if drone.tank_l is not None and least > 0.0:
         window = min(window, drone.tank_l * (1 + LIMIT_RTOL) / least)
     if drone.battery_wh is not None and drone.has_energy_model:
-        most_m = battery_j(drone) * drone.speed_mps / least_power_w(field)
-        window = min(window, most_m / field.cell_width_m + 1.0)
+        window = min(window, battery_reach_m(field) / field.cell_width_m + 1.0)
     return max(1, min(n, int(window)))
 
 
@@ -178,6 +178,12 @@ def _check_order(field: Field, order: Sequence[int]) -> np.ndarray:
     return arr
 
 
+def battery_reach_m(field: Field) -> float:
+    """The most metres one sortie can fly on ``battery_wh``: each costs at least its least power."""
+    drone = field.drone
+    return float(battery_j(drone) * drone.speed_mps / least_power_w(field))
+
+
 def energy_window(field: Field, order: Sequence[int] | np.ndarray) -> int:
     """The most targets one sortie of ``order`` (the start first) can hold: tank and battery.
 
@@ -195,7 +201,7 @@ def energy_window(field: Field, order: Sequence[int] | np.ndarray) -> int:
     reach = np.searchsorted(dose, dose + tank, side="right") - 1
     window = int((reach - np.arange(m + 1)).max(initial=1))
     if drone.battery_wh is not None and drone.has_energy_model and m > 1:
-        most_m = battery_j(drone) * drone.speed_mps / least_power_w(field)
+        most_m = battery_reach_m(field)
         prefix = np.concatenate([[0.0, 0.0], np.cumsum(field.leg_distances_m(body[:-1], body[1:]))])
         i = np.arange(1, m + 1)
         # prefix[j] - prefix[i]: the legs o_i .. o_j
