@@ -22,6 +22,7 @@ import time
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 
 import numpy as np
 
@@ -41,6 +42,7 @@ from agri_gym.motion import (
 )
 
 __all__ = [
+    "NearLegs",
     "PathCostTerms",
     "SortieCosts",
     "leg_time_s",
@@ -299,11 +301,15 @@ class PathCostTerms:
         field: the field.
         stop_s: the overhead of a long run (:func:`stop_overhead_s`); 0 under ``"paper"``.
         exact: whether the sum equals :func:`tour_time_s` for every tour.
+        near: the shapes of every leg between targets at most ``radius`` cells apart on each
+            axis, computed once (``path_cost_terms(..., near_radius=...)``); a local search
+            asks for the same few thousand legs millions of times. ``None``: none kept.
     """
 
     field: Field
     stop_s: float
     exact: bool
+    near: NearLegs | None = dataclass_field(default=None, compare=False, repr=False)
 
     def _leg(self, a: int, b: int, cache: dict[tuple[int, int], _Leg]) -> _Leg:
         leg = cache.get((a, b))
@@ -328,9 +334,27 @@ class PathCostTerms:
         return leg
 
     def _legs(self, a: np.ndarray, b: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-leg shape, vectorised: from the near table where it has the leg."""
+        a, b = np.broadcast_arrays(np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64))
+        if self.near is None:
+            return self._computed_legs(a, b)
+        slot = self.near.slot(a, b)
+        flat = slot.ravel()
+        out = {name: table[np.maximum(flat, 0)] for name, table in self.near.shapes.items()}
+        # a leg to or from "at rest" has no shape: the values the computed path gives it
+        rest_end = np.flatnonzero(((a < 0) | (b < 0)).ravel())
+        for name, value in out.items():
+            value[rest_end] = name == "straight"
+        rest = np.flatnonzero((slot < 0).ravel() & (a >= 0).ravel() & (b >= 0).ravel())
+        if rest.size:
+            computed = self._computed_legs(a.ravel()[rest], b.ravel()[rest])
+            for name, value in computed.items():
+                out[name][rest] = value
+        return {name: value.reshape(a.shape + value.shape[1:]) for name, value in out.items()}
+
+    def _computed_legs(self, a: np.ndarray, b: np.ndarray) -> dict[str, np.ndarray]:
         """Per-leg shape, vectorised; straight legs need no lookup."""
         fld = self.field
-        a, b = np.broadcast_arrays(np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64))
         ok = (a >= 0) & (b >= 0)
         ca, cb = fld.targets[np.where(ok, a, 0)], fld.targets[np.where(ok, b, 0)]
         w = fld.cell_width_m
@@ -376,25 +400,48 @@ class PathCostTerms:
     def _o(self, d: np.ndarray) -> np.ndarray:
         return run_overhead_s(d, self.field.drone)
 
-    def pair_s(self, i: np.ndarray | int, j: np.ndarray | int) -> np.ndarray:
-        """Leg term: distance / v, plus the overheads of the runs the leg's bends create."""
-        legs = self._legs(np.asarray(i), np.asarray(j))
+    def _pair_from(self, legs: dict[str, np.ndarray]) -> np.ndarray:
         base = legs["dist"] / self.field.drone.speed_mps
         if self.stop_s == 0.0:
             return base
         return base + np.where(legs["straight"], 0.0, legs["inner_s"] + self.stop_s)
+
+    def _turn_from(
+        self,
+        into: dict[str, np.ndarray],
+        out: dict[str, np.ndarray],
+        i_rest: np.ndarray,
+        k_rest: np.ndarray,
+    ) -> np.ndarray:
+        stop = i_rest | k_rest
+        stop |= ~stop & _turn(into["last_dir"], out["first_dir"])
+        new_run = np.where(out["straight"], self.stop_s, self._o(out["first_len"]))
+        ends = np.where(into["straight"], 0.0, self._o(into["last_len"]) - self.stop_s)
+        return np.where(stop & ~k_rest, new_run, 0.0) + np.where(stop & ~i_rest, ends, 0.0)
+
+    def _hop_from(
+        self,
+        legs: tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, np.ndarray]],
+        h_rest: np.ndarray,
+        k_rest: np.ndarray,
+        inside: np.ndarray,
+    ) -> np.ndarray:
+        before, leg, after = legs
+        stop_i = h_rest | _turn(before["last_dir"], leg["first_dir"])
+        stop_j = k_rest | _turn(leg["last_dir"], after["first_dir"])
+        value = self._o(leg["dist"]) - self.stop_s
+        return np.where(leg["straight"] & stop_i & stop_j & inside, value, 0.0)
+
+    def pair_s(self, i: np.ndarray | int, j: np.ndarray | int) -> np.ndarray:
+        """Leg term: distance / v, plus the overheads of the runs the leg's bends create."""
+        return self._pair_from(self._legs(np.asarray(i), np.asarray(j)))
 
     def turn_s(self, i: np.ndarray | int, j: np.ndarray | int, k: np.ndarray | int) -> np.ndarray:
         """Stop term at ``j`` between legs ``i -> j`` and ``j -> k`` (``-1``: at rest)."""
         i, j, k = np.broadcast_arrays(*(np.asarray(x, dtype=np.int64) for x in (i, j, k)))
         if self.stop_s == 0.0:
             return np.zeros(i.shape)
-        into, out = self._legs(i, j), self._legs(j, k)
-        stop = (i < 0) | (k < 0)
-        stop |= ~stop & _turn(into["last_dir"], out["first_dir"])
-        new_run = np.where(out["straight"], self.stop_s, self._o(out["first_len"]))
-        ends = np.where(into["straight"], 0.0, self._o(into["last_len"]) - self.stop_s)
-        return np.where(stop & (k >= 0), new_run, 0.0) + np.where(stop & (i >= 0), ends, 0.0)
+        return self._turn_from(self._legs(i, j), self._legs(j, k), i < 0, k < 0)
 
     def hop_s(
         self,
@@ -407,27 +454,151 @@ class PathCostTerms:
         h, i, j, k = np.broadcast_arrays(*(np.asarray(x, dtype=np.int64) for x in (h, i, j, k)))
         if self.stop_s == 0.0:
             return np.zeros(h.shape)
-        before, leg, after = self._legs(h, i), self._legs(i, j), self._legs(j, k)
-        stop_i = (h < 0) | _turn(before["last_dir"], leg["first_dir"])
-        stop_j = (k < 0) | _turn(leg["last_dir"], after["first_dir"])
-        value = self._o(leg["dist"]) - self.stop_s
-        return np.where(leg["straight"] & stop_i & stop_j & (i >= 0) & (j >= 0), value, 0.0)
+        legs = (self._legs(h, i), self._legs(i, j), self._legs(j, k))
+        return self._hop_from(legs, h < 0, k < 0, (i >= 0) & (j >= 0))
+
+    def path_terms(
+        self, order: Sequence[int] | np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every term of one order, each leg's shape looked up once.
+
+        Returns:
+            ``(pair, turn, hop)``: ``pair[k]`` of the leg ``o_k -> o_{k+1}`` (``n - 1``),
+            ``turn[k]`` of the stop at ``o_k`` (``n``), ``hop[k]`` of the quadruple
+            ``p_k .. p_{k+3}`` of the padded order (``n - 1``; see the class docstring).
+        """
+        o = np.asarray(order, dtype=np.int64)
+        n = o.size
+        if n == 0:
+            return np.zeros(0), np.zeros(0), np.zeros(0)
+        p = np.concatenate([[-1], o, [-1]])
+        legs = self._legs(p[:-1], p[1:])  # leg t: p_t -> p_{t+1}
+
+        def part(lo: int, hi: int) -> dict[str, np.ndarray]:
+            return {name: value[lo:hi] for name, value in legs.items()}
+
+        pair = self._pair_from(part(1, n))
+        if self.stop_s == 0.0:
+            return pair, np.zeros(n), np.zeros(n - 1)
+        turn = self._turn_from(part(0, n), part(1, n + 1), p[:-2] < 0, p[2:] < 0)
+        inside = (p[1:-2] >= 0) & (p[2:-1] >= 0)
+        hop = self._hop_from(
+            (part(0, n - 1), part(1, n), part(2, n + 1)), p[:-3] < 0, p[3:] < 0, inside
+        )
+        return pair, turn, hop
+
+    def windows_s(self, windows: np.ndarray) -> np.ndarray:
+        """The sum of the terms that lie wholly inside each window of consecutive targets.
+
+        Args:
+            windows: ``(B, w)`` target positions, ``-1`` for "at rest" (a path's ends); an entry
+                below ``-1`` is outside its window, and every term touching it is left out (a
+                window shorter than ``w`` is padded so). A local search prices a move as the
+                windows around the legs it changes, after minus before.
+
+        Returns:
+            ``(B,)`` seconds: every pair, turn and hop term whose targets are all in the window.
+        """
+        w = np.asarray(windows, dtype=np.int64)
+        if w.ndim != 2 or w.shape[1] < 2:
+            raise ValueError(f"windows must be a (B, w >= 2) array, got shape {w.shape}")
+        outside = w < -1
+        at = np.where(outside, -1, w)
+        legs = self._legs(at[:, :-1], at[:, 1:])  # leg t: w_t -> w_{t+1}
+        width = at.shape[1]
+
+        def part(lo: int, hi: int) -> dict[str, np.ndarray]:
+            return {name: value[:, lo:hi] for name, value in legs.items()}
+
+        pair_in = (at[:, :-1] >= 0) & (at[:, 1:] >= 0)
+        total = np.where(pair_in, self._pair_from(legs), 0.0).sum(axis=1)
+        if self.stop_s == 0.0 or width < 3:
+            return total
+        turn_in = (at[:, 1:-1] >= 0) & ~outside[:, :-2] & ~outside[:, 2:]
+        turn = self._turn_from(
+            part(0, width - 2), part(1, width - 1), at[:, :-2] < 0, at[:, 2:] < 0
+        )
+        total += np.where(turn_in, turn, 0.0).sum(axis=1)
+        if width < 4:
+            return total
+        inside = (at[:, 1:-2] >= 0) & (at[:, 2:-1] >= 0)
+        hop_in = inside & ~outside[:, :-3] & ~outside[:, 3:]
+        three = (part(0, width - 3), part(1, width - 2), part(2, width - 1))
+        hop = self._hop_from(three, at[:, :-3] < 0, at[:, 3:] < 0, inside)
+        return total + np.where(hop_in, hop, 0.0).sum(axis=1)
 
     def total_s(self, order: Sequence[int] | np.ndarray, *, hops: bool = True) -> float:
         """The sum of the terms for one order of positions (``hops=False``: drop ``hop_s``)."""
-        o = np.asarray(order, dtype=np.int64)
-        p = np.concatenate([[-1], o, [-1]])
-        total = float(self.pair_s(o[:-1], o[1:]).sum()) if o.size > 1 else 0.0
-        total += float(self.turn_s(p[:-2], p[1:-1], p[2:]).sum())
-        if hops and o.size > 1:
-            total += float(self.hop_s(p[:-3], p[1:-2], p[2:-1], p[3:]).sum())
+        pair, turn, hop = self.path_terms(order)
+        total = float(pair.sum()) if pair.size else 0.0
+        total += float(turn.sum())
+        if hops and hop.size:
+            total += float(hop.sum())
         return total
 
 
-def path_cost_terms(field: Field) -> PathCostTerms:
-    """The local cost terms of ``field`` under its motion model (see :class:`PathCostTerms`)."""
+@dataclass(frozen=True, eq=False)
+class NearLegs:
+    """The shapes of the legs between targets at most ``radius`` cells apart on each axis.
+
+    Row ``a`` of every table holds the legs from target position ``a`` to the cells at offsets
+    ``(dy, dx)`` in ``[-radius, radius]^2``, row-major; entries whose cell is no target are
+    never read. Built by :func:`path_cost_terms` from the same computation as every other
+    leg, so a term read through the table is bit-identical to one computed.
+
+    Attributes:
+        radius: the largest offset kept on each axis (cells).
+        shapes: leg attribute name -> ``(n_targets * (2 radius + 1)^2, ...)`` array.
+        rows: the row of every target; cols: its column.
+    """
+
+    radius: int
+    shapes: dict[str, np.ndarray]
+    rows: np.ndarray
+    cols: np.ndarray
+
+    def slot(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Each leg's index into :attr:`shapes`, or -1 where the table does not hold it."""
+        span = 2 * self.radius + 1
+        ok = (a >= 0) & (b >= 0)
+        a0, b0 = np.where(ok, a, 0), np.where(ok, b, 0)
+        dy = self.rows[b0] - self.rows[a0]
+        dx = self.cols[b0] - self.cols[a0]
+        ok &= (np.abs(dy) <= self.radius) & (np.abs(dx) <= self.radius)
+        index = a0 * span * span + (dy + self.radius) * span + (dx + self.radius)
+        return np.where(ok, index, -1)
+
+
+def _near_legs(terms: PathCostTerms, radius: int) -> NearLegs:
+    fld = terms.field
+    rows, cols = fld.targets // fld.cols, fld.targets % fld.cols
+    offsets = np.arange(-radius, radius + 1)
+    dy, dx = (g.ravel() for g in np.meshgrid(offsets, offsets, indexing="ij"))
+    r, c = rows[:, None] + dy[None, :], cols[:, None] + dx[None, :]
+    inside = (r >= 0) & (r < fld.rows) & (c >= 0) & (c < fld.cols)
+    cell = np.where(inside, r * fld.cols + c, 0)
+    b = np.where(inside, fld.target_position[cell], -1)
+    a = np.broadcast_to(np.arange(fld.n_targets)[:, None], b.shape)
+    shapes = terms._computed_legs(a.ravel(), b.ravel())
+    return NearLegs(radius, shapes, rows, cols)
+
+
+def path_cost_terms(field: Field, *, near_radius: int = 0) -> PathCostTerms:
+    """The local cost terms of ``field`` under its motion model (see :class:`PathCostTerms`).
+
+    Args:
+        field: the field.
+        near_radius: keep the shapes of every leg between targets at most this many cells
+            apart on each axis (:class:`NearLegs`; ``(2 r + 1)^2`` legs per target); 0 keeps
+            none. The terms' values do not change, only how fast they are read.
+    """
     check_field(field)
+    if isinstance(near_radius, bool) or not isinstance(near_radius, int) or near_radius < 0:
+        raise ValueError(f"near_radius must be an int >= 0, got {near_radius!r}")
     if field.drone.motion == "paper":
         return PathCostTerms(field, 0.0, True)
     piece = field.cell_width_m * (math.sqrt(2.0) if field.has_obstacles else 2.0)
-    return PathCostTerms(field, stop_overhead_s(field.drone), piece >= full_run_m(field.drone))
+    terms = PathCostTerms(field, stop_overhead_s(field.drone), piece >= full_run_m(field.drone))
+    if near_radius == 0:
+        return terms
+    return PathCostTerms(field, terms.stop_s, terms.exact, _near_legs(terms, near_radius))

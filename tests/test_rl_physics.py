@@ -16,6 +16,7 @@ from agri_gym.generators import realistic_field
 from planners.missions.splitting import split
 from planners.rl import DEFAULT_WEIGHTS, RLPlanner, load_model, policy_class, warm_start
 from planners.rl.policy import PHYSICS_WEIGHTS
+from planners.search import TurnDescent
 
 pytest.importorskip("sb3_contrib")
 
@@ -58,7 +59,8 @@ def _mission_field(n: int = 8, seed: int = 0) -> Field:
 def test_warm_start_is_the_canvas_policy_under_the_paper_model(physics_weights: Path) -> None:
     field = realistic_field(np.random.default_rng(4), 8, 8)
     old = planners.make("rl-policy").plan(field).tour
-    new = planners.make("rl", weights=physics_weights).plan(field).tour
+    # the policies alone: rl's default would also descend the physics rollout's order
+    new = planners.make("rl-policy", weights=physics_weights).plan(field).tour
     assert new == old
 
 
@@ -87,9 +89,10 @@ def test_physics_policy_uses_the_budget(physics_weights: Path) -> None:
     assert result.wall_time_s <= 3.0 * 1.1
 
 
-def test_the_default_keeps_the_faster_of_the_policys_sorties_and_the_exact_split(
+def test_the_default_descends_each_rollouts_order_splits_it_and_keeps_the_faster(
     physics_weights: Path,
 ) -> None:
+    won = 0
     for seed in (0, 1, 2):
         field = _mission_field(8, seed=seed)
         alone = planners.make("rl-policy", weights=physics_weights).plan(field, seed=0)
@@ -99,10 +102,19 @@ def test_the_default_keeps_the_faster_of_the_policys_sorties_and_the_exact_split
         assert own.valid and score.valid, (own.problems, score.problems)
         order = [field.start, *(c for c in alone.tour[1:] if c != field.start)]
         again = score_tour(field, split(field, order)).mission_time_s
-        # the same rollout (greedy, no budget): its own returns or the exact split, the faster
-        assert score.mission_time_s == pytest.approx(min(own.mission_time_s, again), rel=1e-12)
-        assert result.info["resplit"] == int(again < own.mission_time_s)
+        # the same greedy rollout: its order descended by the turn-aware descent (which is
+        # deterministic) and split, or the policy's own sorties, the faster
+        descended = TurnDescent(field)(field.target_position[order])
+        ours = split(field, [int(c) for c in field.targets[descended.order]])
+        ours_s = score_tour(field, ours).mission_time_s
+        assert score.mission_time_s == pytest.approx(min(own.mission_time_s, ours_s), rel=1e-12)
+        assert result.tour == (ours if ours_s < own.mission_time_s else alone.tour)
+        assert result.info["resplit"] == int(ours_s < own.mission_time_s)
+        assert result.info["descent_moves"] == descended.moves
+        assert score.mission_time_s <= min(own.mission_time_s, again) + 1e-9
+        won += result.info["resplit"]
         assert "resplit" not in alone.info or alone.info["resplit"] == 0
+    assert won >= 2  # the warm-started policy's orders leave turns the descent takes out
 
 
 def test_an_untrained_physics_warns_or_raises() -> None:
@@ -173,3 +185,19 @@ def test_a_physics_rollout_too_long_for_the_budget_gives_way_to_the_canvas_polic
     roomy = planners.make("rl").plan(field, seed=0, time_limit_s=1.0)
     assert physics_rollout_estimate_s(field) <= PHYSICS_SHARE * 1.0
     assert "fallback" not in roomy.info and roomy.info["policy"]["observation"] == "physics"
+
+
+@pytest.mark.skipif(not PHYSICS_WEIGHTS.is_file(), reason="no shipped physics policy")
+def test_rl_as_a_fleet_planner_flies_the_fleet_env_without_conflict() -> None:
+    pytest.importorskip("pettingzoo")
+    from agri_gym.env.fleet_env import AgriSprayFleetEnv, replay_fleet
+    from agri_gym.fleet import FleetSpec
+    from planners.fleet import score_fleet_plan
+
+    field = _mission_field(8, seed=2)
+    plan = planners.plan_fleet(field, "rl", 2, seed=0, time_limit_s=4.0)
+    score = score_fleet_plan(field, plan, FleetSpec(2))
+    assert score.valid and not score.conflicts, score.problems
+    env = AgriSprayFleetEnv(field, n_drones=2, start_s=plan.start_s, launches_s=plan.launches_s)
+    assert replay_fleet(env, plan.tours) == pytest.approx(score.makespan_s, rel=1e-12)
+    assert env.score is not None and env.score.valid and not env.score.conflicts

@@ -45,6 +45,7 @@ from planners.rl.rollout import (
     physics_rollout_estimate_s,
     rollout,
 )
+from planners.search.turn_descent import TurnDescent
 
 __all__ = ["RLPlanner"]
 
@@ -71,15 +72,19 @@ class RLPlanner:
         polish: ``"local-search"`` (the default): the canvas policy's best open
             path ends with the shared 2-opt / or-opt descent (:mod:`planners.rl.polish`, kept only
             where the field's own flight time says it is faster; ``info["polish"]``); ``None``:
-            the policy's tour as rolled out (the labelled variant ``rl-policy``). A physics
-            policy's rollouts (sorties inside) are not descended; with the default, each one's
-            visiting order is also cut by the exact split (``info["resplit"]``).
+            the policy's tour as rolled out (the labelled variant ``rl-policy``). With the
+            default, a physics policy's rollouts (sorties inside) start the turn-aware descent
+            of their visiting order (:class:`planners.search.TurnDescent`), which the exact
+            split cuts into sorties; kept where faster (``info["resplit"]``,
+            ``info["descent_moves"]``).
 
     A physics policy (trained on ``observation="physics"``, :func:`physics_rollout`) flies the
     field's motion model and sorties itself (``handles_limits``): its action set holds the
     return to the station. With a time limit it keeps rolling out (greedy first, then sampled
-    at :data:`SAMPLE_TEMPERATURE`) while another rollout fits, keeping the tour with the least
-    ``score_tour(...).mission_time_s``; ``info["policy"]`` says which policy planned.
+    at :data:`SAMPLE_TEMPERATURE`) while another rollout and its descent fit, keeping the tour
+    with the least ``score_tour(...).mission_time_s``; ``info["policy"]`` says which policy
+    planned. The policy chooses where the descent starts: from the physics policy's rollouts
+    it ends nearer the best other planner than from the canvas policy's (docs/rl.md).
 
     A field that fits the canvas is rolled out in the env exactly as the policy was trained. A
     larger one (any size: the network is fully convolutional, :func:`cell_logits`) is rolled
@@ -178,21 +183,27 @@ class RLPlanner:
     ) -> tuple[tuple[int, ...], dict[str, Any]]:
         """A physics policy in the env: greedy, then sampled rollouts while the budget lasts.
 
-        With the default polish each rollout's visiting order is also cut into sorties by the
-        exact split (:func:`planners.missions.splitting.split`, the scorer's times), kept where
-        that flies the mission faster than the policy's own returns (``info["resplit"]``: how
-        many were).
+        With the default polish each rollout's visiting order is the start of the turn-aware
+        descent (:class:`planners.search.TurnDescent`, priced by the motion model's terms) and
+        is cut into sorties by the exact split (:func:`planners.missions.splitting.split`, the
+        scorer's times); that tour is kept where it flies the mission faster than the policy's
+        own (``info["resplit"]``: how many rollouts it was for).
         """
         deadline = None if limit is None else watch.started + 0.95 * limit
+        descent = None if self.polish is None else TurnDescent(field)
         t0 = time.perf_counter()
         tour, extra = physics_rollout(model, field, deadline=deadline, threads=self.threads)
+        t1 = time.perf_counter()
+        best, best_s, resplit, moves = self._finish(field, tour, deadline, descent)
         need = time.perf_counter() - t0
-        best, best_s, resplit = self._resplit(field, tour, deadline)
+        more = {"resplit": resplit, "descent_moves": moves}
         if deadline is None or extra["appended_after_deadline"] or not tour:
-            return best, {**extra, "rollouts": 1, "best": "greedy", "resplit": resplit}
+            return best, {**extra, "rollouts": 1, "best": "greedy", **more}
         label, rollouts = "greedy", 1
         rng = np.random.default_rng(seed)
-        while time.perf_counter() + 1.2 * need <= deadline:
+        # a sampled rollout and its descent take about what the greedy one and its descent did
+        while time.perf_counter() + max(1.2 * (t1 - t0), need) <= deadline:
+            t0 = time.perf_counter()
             cand, info = physics_rollout(
                 model,
                 field,
@@ -201,36 +212,56 @@ class RLPlanner:
                 rng=rng,
                 temperature=SAMPLE_TEMPERATURE,
             )
+            t1 = time.perf_counter()
             rollouts += 1
             if info["appended_after_deadline"] or not cand:
                 break
-            cand, value, again = self._resplit(field, cand, deadline)
-            resplit += again
+            cand, value, again, moved = self._finish(field, cand, deadline, descent)
+            more["resplit"] += again
+            more["descent_moves"] += moved
+            need = time.perf_counter() - t0
             if value < best_s:
                 best, best_s = cand, value
                 label = f"sampled (T={SAMPLE_TEMPERATURE}), rollout {rollouts}"
-        return best, {**extra, "rollouts": rollouts, "best": label, "resplit": resplit}
+        return best, {**extra, "rollouts": rollouts, "best": label, **more}
 
-    def _resplit(
-        self, field: Field, tour: tuple[int, ...], deadline: float | None
-    ) -> tuple[tuple[int, ...], float, int]:
-        """A rollout, its mission time and 0; or its order re-split, where faster, and 1."""
+    def _finish(
+        self,
+        field: Field,
+        tour: tuple[int, ...],
+        deadline: float | None,
+        descent: TurnDescent | None,
+    ) -> tuple[tuple[int, ...], float, int, int]:
+        """A rollout's tour or one from its visiting order, descended and split, the faster.
+
+        Returns the tour, its mission time, 1 where the order's tour won (else 0) and the moves
+        the descent applied. Without a descent (``polish=None``) the rollout stands.
+        """
         own = score_tour(field, tour).mission_time_s if tour else float("inf")
-        if self.polish is None or not tour or not field.drone.limited:
-            return tour, own, 0
+        if descent is None or not tour:
+            return tour, own, 0, 0
         order = [field.start, *(int(c) for c in tour[1:] if c != field.start)]
-        if len(order) != field.n_targets or (
-            deadline is not None and time.perf_counter() + split_time_s(field, "time") > deadline
-        ):
-            return tour, own, 0
-        try:
-            again = split(field, order, deadline=deadline)
-        except ValueError:  # no split of this order fits the limits: the policy's own stands
-            return tour, own, 0
-        score = score_tour(field, again)
+        if len(order) != field.n_targets:
+            return tour, own, 0, 0
+        split_s = split_time_s(field, "time") if field.drone.limited else 0.0
+        until = None if deadline is None else deadline - split_s
+        moves = 0
+        if until is None or time.perf_counter() < until:
+            found = descent(field.target_position[np.asarray(order)], deadline=until)
+            order, moves = [int(c) for c in field.targets[found.order]], found.moves
+        if not field.drone.limited:
+            cand = tuple(order)
+        else:
+            if deadline is not None and time.perf_counter() + split_s > deadline:
+                return tour, own, 0, moves
+            try:
+                cand = split(field, order, deadline=deadline)
+            except ValueError:  # no split of this order fits the limits: the policy's own stands
+                return tour, own, 0, moves
+        score = score_tour(field, cand)
         if score.valid and score.mission_time_s < own:
-            return again, score.mission_time_s, 1
-        return tour, own, 0
+            return cand, score.mission_time_s, 1, moves
+        return tour, own, 0, moves
 
     def _plan_big(
         self,

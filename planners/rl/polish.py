@@ -8,7 +8,9 @@ optimum or the deadline, and the rollouts are ranked after it, so the policy cho
 descent starts. Its leg costs are the travel times (a distance proxy under stop-and-turn), so a
 descended path is kept only where the field's own objective, :func:`agri_gym.costs.tour_time_s`
 under its motion model, says it is faster: a polish never returns a slower tour than its
-rollout. The leg lists are built once per field and plan.
+rollout. Under a motion model with stops (stop-and-turn), the faster path then starts the
+turn-aware descent (:class:`planners.search.TurnDescent`, moves priced by the motion terms),
+kept on the same test. The leg lists are built once per field and plan.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from agri_gym.costs import tour_time_s
 from agri_gym.field import Field
 from planners.search.legs import DENSE_MAX_TARGETS, LegCosts, leg_costs
 from planners.search.local_search import descend
+from planners.search.turn_descent import TurnDescent
 
 __all__ = [
     "CANDIDATES",
@@ -65,7 +68,9 @@ class PathPolish:
         self.rng = np.random.default_rng(seed)
         self.calls = 0
         self.kept = 0
+        self.turn_moves = 0
         self._legs: LegCosts | None = None
+        self._turns: TurnDescent | None = None
 
     def __call__(
         self, tour: tuple[int, ...], deadline: float | None, before_s: float | None = None
@@ -83,14 +88,25 @@ class PathPolish:
             self._legs = leg_costs(field, min(CANDIDATES, n - 1), DENSE_MAX_TARGETS)
         positions = np.asarray(field.target_position)[np.asarray(tour, dtype=np.int64)]
         out = descend(self._legs, positions.astype(np.int64), self.rng, deadline)
+        best, best_s = tour, before
         polished = tuple(int(c) for c in np.asarray(field.targets)[out])
-        if polished[0] != tour[0]:
-            return tour, before
-        after = tour_time_s(field, polished)
-        if after >= before:
-            return tour, before
-        self.kept += 1
-        return polished, after
+        if polished[0] == tour[0]:
+            after = tour_time_s(field, polished)
+            if after < best_s:
+                best, best_s = polished, after
+        if field.drone.motion != "paper" and (deadline is None or time.perf_counter() < deadline):
+            if self._turns is None:
+                self._turns = TurnDescent(field)
+            start = np.asarray(field.target_position)[np.asarray(best, dtype=np.int64)]
+            found = self._turns(start, deadline)
+            turned = tuple(int(c) for c in np.asarray(field.targets)[found.order])
+            after = tour_time_s(field, turned)
+            if after < best_s:
+                best, best_s = turned, after
+                self.turn_moves += found.moves
+        if best_s < before:
+            self.kept += 1
+        return best, best_s
 
     def info(self, before_s: float, after_s: float) -> dict[str, Any]:
         """What the polish did, for ``PlanResult.info["polish"]``."""
@@ -98,6 +114,7 @@ class PathPolish:
             "polish": "local-search",
             "rollouts_polished": self.calls,
             "faster": self.kept,
+            "turn_moves": self.turn_moves,
             "best_rollout_s": before_s,
             "after_s": after_s,
         }

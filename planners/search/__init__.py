@@ -3,7 +3,8 @@
 Rooms: :mod:`~planners.search.legs` (candidate lists and the dense matrix as the kernels' leg
 costs), :mod:`~planners.search.moves_kernels` (2-opt / or-opt in numba),
 :mod:`~planners.search.tour_costs` (costs of many tours at once) and
-:mod:`~planners.search.local_search` (the searches built on them).
+:mod:`~planners.search.local_search` (the searches built on them) and
+:mod:`~planners.search.turn_descent` (a descent priced by the motion model's own terms).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 from planners.search.legs import DENSE_MAX_TARGETS, LegCosts, leg_costs
 from planners.search.local_search import descend, local_search, two_opt
 from planners.search.tour_costs import LegSumCost, MotionCost, TourCost, make_tour_cost
+from planners.search.turn_descent import TurnDescent, TurnDescentResult
 
 __all__ = [
     "DENSE_MAX_TARGETS",
@@ -18,6 +20,8 @@ __all__ = [
     "LegSumCost",
     "MotionCost",
     "TourCost",
+    "TurnDescent",
+    "TurnDescentResult",
     "descend",
     "leg_costs",
     "local_search",

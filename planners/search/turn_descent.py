@@ -1,0 +1,498 @@
+"""A descent of open paths priced by the motion model's own terms: 2-opt and or-opt that see turns.
+
+The shared descent (:mod:`planners.search.local_search`) prices a move by its legs' travel
+times, a distance proxy that is blind to the stops under stop-and-turn: on a policy's
+cell-by-cell path every move it finds adds turns (docs/rl.md). This one prices each move by
+:class:`agri_gym.costs.PathCostTerms`, the flight time as local terms over 2, 3 and 4
+consecutive targets. A move changes the legs at two or three places of the path; every term it
+changes lies within three targets of those places, so its delta is the terms inside the windows
+around them after the move (:meth:`~agri_gym.costs.PathCostTerms.windows_s`) minus before (the
+path's own terms, summed by prefix sums). One round prices every candidate move in a few array
+calls:
+
+* **or-opt**: a segment of 1 .. ``max_segment`` targets moved next to one of the
+  ``candidates`` nearest targets of its first or last target, either way round;
+* **2-opt**: a reversal whose new leg joins a target to one of its nearest, and every
+  reversal of the path's tail (the path's end is free).
+
+The improving moves whose windows share no target are applied best first, each where the
+others have put its targets (the deltas add up: the terms a move changes lie in its windows),
+and the path's new total is computed; a reversal's inner terms are taken as symmetric, and
+where a field's detours made a prediction wrong and the total did not fall, the round falls
+back to its best single move that the total confirms. The next round prices only the moves
+whose windows hold a target whose neighbours changed or one of an improving move left over:
+every other move prices as it did. The start stays first. Nothing here scores a tour: the
+caller ranks the result by the scorer's own objective.
+
+Measured (docs/rl.md): on a 316-target 20x20 field under stop-and-turn, a policy's path of
+553.2 s descends to 484.3 s in 18 rounds (~1.6 s here); on a 2,068-target 50x50 field,
+2,943.2 s to 2,172.8 s in 20 rounds (~10 s).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agri_gym.costs import PathCostTerms, path_cost_terms
+from agri_gym.field import Field
+
+__all__ = ["TurnDescent", "TurnDescentResult"]
+
+#: An entry outside a window (see :meth:`agri_gym.costs.PathCostTerms.windows_s`).
+OUTSIDE = -2
+#: Targets of context either side of a changed leg: a hop term spans four targets.
+CONTEXT = 3
+#: Or-opt and 2-opt moves whose stretches are closer than this are priced as one window.
+MERGED_WIDTH = 18
+#: Moves a round that the total refuses tries one by one before the descent stops.
+FALLBACK_TRIES = 8
+#: Seconds per target of a round that prices every move, before one has been timed (measured
+#: here: 0.52-0.63 ms on policy paths of 316-2,068 targets; doubled for a busier machine).
+FIRST_ROUND_S_PER_TARGET = 1e-3
+
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class TurnDescentResult:
+    """One descent's path.
+
+    Attributes:
+        order: target positions, the start first.
+        seconds: its flight time as the sum of the motion terms.
+        rounds: rounds run; moves: moves applied.
+        stopped_by_deadline: whether the deadline ended it before a local optimum.
+    """
+
+    order: IntArray
+    seconds: float
+    rounds: int
+    moves: int
+    stopped_by_deadline: bool
+
+
+@dataclass(frozen=True)
+class _Moves:
+    """Candidate moves of one round, each with its predicted delta and its stretch."""
+
+    delta: NDArray[np.float64]
+    lo: IntArray  # first and last path index the move (and its context) touches
+    hi: IntArray
+    kind: IntArray  # 0: or-opt (a, b, c, d) = (start, length, insert after, reversed)
+    a: IntArray  # 1: 2-opt (a, b) = (first, last) of the reversal
+    b: IntArray
+    c: IntArray
+    d: IntArray
+
+
+class TurnDescent:
+    """Or-opt and 2-opt over one field's open paths, priced by its motion terms.
+
+    Args:
+        field: the field (its drone's motion model prices the moves).
+        candidates: how many nearest targets each target's moves join it to (>= 1).
+        max_segment: the longest segment an or-opt moves (>= 1).
+        near_radius: legs kept ready between targets at most this many cells apart
+            (:func:`agri_gym.costs.path_cost_terms`); the candidates are almost always nearer.
+    """
+
+    def __init__(
+        self, field: Field, candidates: int = 8, max_segment: int = 3, near_radius: int = 4
+    ) -> None:
+        for name, value in (("candidates", candidates), ("max_segment", max_segment)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        self.field = field
+        self.max_segment = max_segment
+        self.terms: PathCostTerms = path_cost_terms(field, near_radius=near_radius)
+        k = min(candidates, max(field.n_targets - 1, 1))
+        self.neighbours: IntArray = np.asarray(field.nearest_targets(k)[0], dtype=np.int64)
+
+    def __call__(
+        self, order: IntArray | list[int], deadline: float | None = None
+    ) -> TurnDescentResult:
+        """Descend ``order`` to a local optimum or to ``deadline``.
+
+        Args:
+            order: target positions, the start first.
+            deadline: a ``time.perf_counter()`` instant; no round starts that would end past
+                it if it took as long as the longest round so far (the first:
+                :data:`FIRST_ROUND_S_PER_TARGET` per target). ``None``: none.
+        """
+        path = np.asarray(order, dtype=np.int64).copy()
+        n = self.field.n_targets
+        if path.shape != (n,) or not np.array_equal(np.sort(path), np.arange(n)):
+            raise ValueError(f"order must be a permutation of the {n} target positions")
+        total = self.terms.total_s(path)
+        rounds = moves = 0
+        # rounds that price only the changed windows are quicker, and the next one may not be
+        longest_s = FIRST_ROUND_S_PER_TARGET * n
+        touched: NDArray[np.bool_] | None = None  # None: price every move
+        while True:
+            if deadline is not None and time.perf_counter() + longest_s > deadline:
+                return TurnDescentResult(path, total, rounds, moves, True)
+            t0 = time.perf_counter()
+            rounds += 1
+            step = self._round(path, total, touched)
+            took = time.perf_counter() - t0
+            longest_s = took if rounds == 1 else max(longest_s, took)
+            if step is None:
+                return TurnDescentResult(path, total, rounds, moves, False)
+            new, total, applied, left = step
+            # a move whose windows hold no target whose neighbours changed prices as it did:
+            # the next round prices only the others, and the improving moves left over
+            touched = _changed(path, new)
+            touched[np.isin(new, left)] = True
+            path, moves = new, moves + applied
+
+    def _round(
+        self, path: IntArray, total: float, touched: NDArray[np.bool_] | None
+    ) -> tuple[IntArray, float, int, IntArray] | None:
+        """One round over ``path``; ``None`` where no move improves it.
+
+        Returns the new path, its total, the moves it took and the targets of every improving
+        move's windows (some of which it may have left).
+        """
+        if path.size < 3:
+            return None
+        found = self._priced_moves(path, touched)
+        better = np.flatnonzero(found.delta < -1e-9)
+        if better.size == 0:
+            return None
+        better = better[np.argsort(found.delta[better], kind="stable")]
+        # best first, each move whose windows share no target with a chosen one's: the terms
+        # a move changes lie in its windows, so the deltas add up whatever order they go in
+        used = np.zeros(path.size, dtype=bool)
+        chosen: list[int] = []
+        held_by: list[IntArray] = []
+        for q in better.tolist():
+            held = np.concatenate([path[lo : hi + 1] for lo, hi in _windows(path.size, found, q)])
+            held_by.append(held)
+            if not used[held].any():
+                used[held] = True
+                chosen.append(q)
+        new, applied = path, 0
+        for q in chosen:
+            moved = _apply_where_it_is(new, path, found, q)
+            if moved is not None:
+                new, applied = moved, applied + 1
+        value = self.terms.total_s(new)
+        left = np.unique(np.concatenate(held_by))
+        if applied and value < total - 1e-9:
+            return new, value, applied, left
+        for q in better[:FALLBACK_TRIES].tolist():
+            new = _apply(path, found, q)
+            value = self.terms.total_s(new)
+            if value < total - 1e-9:
+                return new, value, 1, left
+        return None
+
+    def _priced_moves(self, path: IntArray, touched: NDArray[np.bool_] | None) -> _Moves:
+        n = path.size
+        # prefix counts of the touched path indices; None: every index counts as touched
+        count = None if touched is None else np.concatenate([[0], np.cumsum(touched)])
+        padded = np.concatenate([[-1], path, [-1]])
+        pair, turn, hop = self.terms.path_terms(path)
+        sums = tuple(np.concatenate([[0.0], np.cumsum(x)]) for x in (pair, turn, hop))
+        where = np.empty(n, dtype=np.int64)
+        where[path] = np.arange(n)
+        parts = [
+            self._or_opt(padded, where, sums, count),
+            self._two_opt(padded, where, sums, count),
+        ]
+        return _Moves(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
+
+    def _or_opt(
+        self,
+        padded: IntArray,
+        where: IntArray,
+        sums: tuple[NDArray[np.float64], ...],
+        count: IntArray | None,
+    ) -> _Moves:
+        n = padded.size - 2
+        path = padded[1:-1]
+        k = self.neighbours.shape[1]
+        starts, lengths, after, flipped = [], [], [], []
+        for seg_len in range(1, min(self.max_segment, n - 1) + 1):
+            first = np.arange(1, n - seg_len + 1)
+            last = first + seg_len - 1
+            # the new leg joins the segment's end to a neighbour c of it: c then the segment
+            # (after c) or the segment then c (before c), the segment turned where needed
+            for end, pairs in ((first, ((0, 0), (-1, 1))), (last, ((-1, 0), (0, 1)))):
+                near = where[self.neighbours[path[end]]]  # (len, k) path indices
+                for shift, flip in pairs:
+                    starts.append(np.repeat(first, k))
+                    lengths.append(np.full(first.size * k, seg_len))
+                    after.append((near + shift).ravel())
+                    flipped.append(np.full(first.size * k, flip))
+        s, length, j, r = (
+            np.concatenate(x).astype(np.int64) for x in (starts, lengths, after, flipped)
+        )
+        e = s + length - 1
+        ok = (j >= 0) & ((j < s - 1) | (j > e))
+        lo = np.minimum(s, j + 1) - CONTEXT
+        hi = np.maximum(e, j) + CONTEXT
+        if count is not None:
+            merged = hi - lo + 1 <= MERGED_WIDTH
+            apart = _any(count, s - CONTEXT, e + CONTEXT) | _any(
+                count, j - CONTEXT + 1, j + CONTEXT
+            )
+            ok &= np.where(merged, _any(count, lo, hi), apart)
+        s, length, j, r, e, lo, hi = (x[ok] for x in (s, length, j, r, e, lo, hi))
+        delta = np.empty(s.size)
+        near_ = hi - lo + 1 <= MERGED_WIDTH
+        m = np.flatnonzero(near_)
+        if m.size:
+            t = lo[m, None] + np.arange(MERGED_WIDTH)[None, :]
+            source = _or_opt_source(t, s[m], e[m], j[m], r[m])
+            window = np.where(t > hi[m, None], OUTSIDE, _take(padded, source))
+            delta[m] = self.terms.windows_s(window) - _inside(sums, n, lo[m], hi[m])
+        f = np.flatnonzero(~near_)
+        if f.size:
+            delta[f] = self._far_or_opt(padded, sums, s[f], e[f], j[f], r[f])
+        kind = np.zeros(s.size, dtype=np.int64)
+        return _Moves(delta, lo, hi, kind, s, length, j, r)
+
+    def _far_or_opt(
+        self,
+        padded: IntArray,
+        sums: tuple[NDArray[np.float64], ...],
+        s: IntArray,
+        e: IntArray,
+        j: IntArray,
+        r: IntArray,
+    ) -> NDArray[np.float64]:
+        """Or-opt moves whose gap and insertion are priced as two windows."""
+        n = padded.size - 2
+        # the gap a segment leaves (three targets before it, then three after it) is the same
+        # wherever it goes: priced once per segment
+        segments, which = np.unique(s * (n + 1) + e, return_inverse=True)
+        first, last = segments // (n + 1), segments % (n + 1)
+        col = np.arange(2 * CONTEXT)[None, :]
+        gap = np.where(
+            col < CONTEXT, first[:, None] - CONTEXT + col, last[:, None] + 1 + col - CONTEXT
+        )
+        gap_s = self.terms.windows_s(_take(padded, gap)) - _inside(
+            sums, n, first - CONTEXT, last + CONTEXT
+        )
+        length = (e - s + 1)[:, None]
+        col = np.arange(int(length.max()) + 2 * CONTEXT)[None, :]
+        # the segment between j and j + 1, turned when r
+        seg = np.where(r[:, None] == 1, e[:, None] - (col - CONTEXT), s[:, None] + col - CONTEXT)
+        put = np.where(
+            col < CONTEXT,
+            j[:, None] - CONTEXT + 1 + col,
+            np.where(col < CONTEXT + length, seg, j[:, None] + 1 + col - CONTEXT - length),
+        )
+        put_w = np.where(col >= 2 * CONTEXT + length, OUTSIDE, _take(padded, put))
+        put_s = self.terms.windows_s(put_w) - _inside(sums, n, j - CONTEXT + 1, j + CONTEXT)
+        return np.asarray(gap_s[which] + put_s)
+
+    def _two_opt(
+        self,
+        padded: IntArray,
+        where: IntArray,
+        sums: tuple[NDArray[np.float64], ...],
+        count: IntArray | None,
+    ) -> _Moves:
+        n = padded.size - 2
+        path = padded[1:-1]
+        i = np.arange(1, n)
+        k = self.neighbours.shape[1]
+        first = [np.repeat(i, k), np.repeat(i, k), i]
+        last = [
+            where[self.neighbours[path[i - 1]]].ravel(),  # new leg o[i-1] -> o[last]
+            where[self.neighbours[path[i]]].ravel() - 1,  # new leg o[i] -> o[last + 1]
+            np.full(i.size, n - 1),  # the tail turned: o[i] ends the path
+        ]
+        a, b = np.concatenate(first), np.concatenate(last)
+        ok = b > a
+        if count is not None:
+            merged = b - a + 2 * CONTEXT + 1 <= MERGED_WIDTH
+            apart = _any(count, a - CONTEXT, a + CONTEXT - 1) | _any(
+                count, b - CONTEXT + 1, b + CONTEXT
+            )
+            ok &= np.where(merged, _any(count, a - CONTEXT, b + CONTEXT), apart)
+        a, b = a[ok], b[ok]
+        lo, hi = a - CONTEXT, b + CONTEXT
+        delta = np.empty(a.size)
+        short = hi - lo + 1 <= MERGED_WIDTH
+        m = np.flatnonzero(short)
+        if m.size:
+            t = lo[m, None] + np.arange(MERGED_WIDTH)[None, :]
+            inner = (t >= a[m, None]) & (t <= b[m, None])
+            source = np.where(inner, a[m, None] + b[m, None] - t, t)
+            window = np.where(t > hi[m, None], OUTSIDE, _take(padded, source))
+            delta[m] = self.terms.windows_s(window) - _inside(sums, n, lo[m], hi[m])
+        f = np.flatnonzero(~short)
+        if f.size:
+            af, bf = a[f, None], b[f, None]
+            col = np.arange(2 * CONTEXT)[None, :]
+            # o[i-3..i-1] then o[last], o[last-1], o[last-2]; o[i+2], o[i+1], o[i] then
+            # o[last+1..last+3]: the reversal's inside is the same both ways round
+            head = np.where(col < CONTEXT, af - CONTEXT + col, bf - (col - CONTEXT))
+            tail = np.where(col < CONTEXT, af + CONTEXT - 1 - col, bf + 1 + col - CONTEXT)
+            after = self.terms.windows_s(_take(padded, head)) + self.terms.windows_s(
+                _take(padded, tail)
+            )
+            before = _inside(sums, n, a[f] - CONTEXT, a[f] + CONTEXT - 1) + _inside(
+                sums, n, b[f] - CONTEXT + 1, b[f] + CONTEXT
+            )
+            delta[f] = after - before
+        zero = np.zeros(a.size, dtype=np.int64)
+        return _Moves(delta, lo, hi, np.ones(a.size, dtype=np.int64), a, b, zero, zero)
+
+
+_FIELDS = ("delta", "lo", "hi", "kind", "a", "b", "c", "d")
+
+
+def _any(count: IntArray, lo: IntArray, hi: IntArray) -> NDArray[np.bool_]:
+    """Whether path indices ``lo .. hi`` (clipped to the path) hold a touched one."""
+    last = count.size - 2
+    lo, hi = np.clip(lo, 0, last), np.clip(hi, 0, last)
+    return np.asarray(count[hi + 1] - count[lo] > 0)
+
+
+def _changed(old: IntArray, new: IntArray) -> NDArray[np.bool_]:
+    """For each index of ``new``, whether its target's neighbours differ from those in ``old``."""
+    n = old.size
+    links = []
+    for path in (old, new):
+        after, before = np.full(n, -1), np.full(n, -1)
+        after[path[:-1]], before[path[1:]] = path[1:], path[:-1]
+        links.append((after, before))
+    (a0, b0), (a1, b1) = links
+    return np.asarray(((a0 != a1) | (b0 != b1))[new])
+
+
+def _take(padded: IntArray, index: IntArray) -> IntArray:
+    """Path entries at path indices ``index`` (-1: at rest just beyond an end; else outside)."""
+    q = index + 1
+    inside = (q >= 0) & (q < padded.size)
+    return np.where(inside, padded[np.clip(q, 0, padded.size - 1)], OUTSIDE)
+
+
+def _inside(
+    sums: tuple[NDArray[np.float64], ...], n: int, lo: IntArray, hi: IntArray
+) -> NDArray[np.float64]:
+    """The path's own terms wholly inside path indices ``lo .. hi`` (the rests included)."""
+    pair, turn, hop = sums
+    first, last = lo + 1, hi + 1  # in the padded path, whose 0 and n + 1 are the rests
+
+    def between(cum: NDArray[np.float64], a: IntArray, b: IntArray) -> NDArray[np.float64]:
+        b = np.minimum(b, cum.size - 2)
+        a = np.maximum(a, 0)
+        return np.where(b >= a, cum[np.maximum(b + 1, 0)] - cum[np.minimum(a, cum.size - 1)], 0.0)
+
+    # pair k joins padded k+1 and k+2; turn k stops at padded k+1; hop k spans padded k..k+3
+    pairs = between(pair, np.maximum(first, 1) - 1, np.minimum(last - 1, n - 1) - 1)
+    turns = between(turn, np.maximum(first + 1, 1) - 1, np.minimum(last - 1, n) - 1)
+    hops = between(hop, np.maximum(first, 0), np.minimum(last - 3, n - 2))
+    return pairs + turns + hops
+
+
+def _or_opt_source(t: IntArray, s: IntArray, e: IntArray, j: IntArray, r: IntArray) -> IntArray:
+    """For an or-opt, the old path index at each new path index ``t`` (``(B, w)``)."""
+    s, e, j, r = s[:, None], e[:, None], j[:, None], r[:, None]
+    length = e - s + 1
+    seg_fwd = np.where(r == 1, e, s)
+    step = np.where(r == 1, -1, 1)
+    # forward (j > e): o[:s] o[e+1 : j+1] segment o[j+1:]
+    fwd = np.where(
+        t < s,
+        t,
+        np.where(
+            t <= j - length,
+            t + length,
+            np.where(t <= j, seg_fwd + step * (t - (j - length + 1)), t),
+        ),
+    )
+    # backward (j < s - 1): o[:j+1] segment o[j+1 : s] o[e+1:]
+    back = np.where(
+        t <= j,
+        t,
+        np.where(t <= j + length, seg_fwd + step * (t - j - 1), np.where(t <= e, t - length, t)),
+    )
+    return np.where(j > e, fwd, back)
+
+
+def _windows(n: int, moves: _Moves, q: int) -> list[tuple[int, int]]:
+    """The stretches of path indices (clipped to the path) whose terms move ``q`` changes."""
+    lo, hi = int(moves.lo[q]), int(moves.hi[q])
+    if hi - lo + 1 <= MERGED_WIDTH:
+        spans = [(lo, hi)]
+    elif moves.kind[q] == 0:
+        s, e, j = int(moves.a[q]), int(moves.a[q] + moves.b[q] - 1), int(moves.c[q])
+        spans = [(s - CONTEXT, e + CONTEXT), (j - CONTEXT + 1, j + CONTEXT)]
+    else:
+        a, b = int(moves.a[q]), int(moves.b[q])
+        spans = [(a - CONTEXT, a + CONTEXT - 1), (b - CONTEXT + 1, b + CONTEXT)]
+    return [(max(x, 0), min(y, n - 1)) for x, y in spans]
+
+
+def _apply_where_it_is(path: IntArray, base: IntArray, moves: _Moves, q: int) -> IntArray | None:
+    """``path`` after move ``q`` (priced on ``base``), wherever other moves have put it.
+
+    Other moves may have shifted its targets or turned its stretch round (a reversal); ``None``
+    where it no longer fits.
+    """
+    n = base.size
+    where = np.empty(n, dtype=np.int64)
+    where[path] = np.arange(n)
+    lo, hi = int(moves.lo[q]), int(moves.hi[q])
+    if hi - lo + 1 <= MERGED_WIDTH:  # one stretch rearranged in place
+        x, y = max(lo, 0), min(hi, n - 1)
+        old, new = base[x : y + 1], _apply(base, moves, q)[x : y + 1]
+        at, size = int(where[old[0]]), old.size
+        if at + size <= n and np.array_equal(path[at : at + size], old):
+            return np.concatenate([path[:at], new, path[at + size :]])
+        if at - size + 1 >= 0 and np.array_equal(path[at - size + 1 : at + 1], old[::-1]):
+            return np.concatenate([path[: at - size + 1], new[::-1], path[at + 1 :]])
+        return None
+    if moves.kind[q] == 1:
+        a, b = int(moves.a[q]), int(moves.b[q])
+        pu, pv = int(where[base[a]]), int(where[base[b]])
+        first, last = min(pu, pv), max(pu, pv)
+        outer = [base[a - 1], base[b + 1] if b + 1 < n else -1]
+        here = [path[first - 1], path[last + 1] if last + 1 < n else -1]
+        if here != (outer if pu < pv else outer[::-1]):
+            return None
+        return np.concatenate([path[:first], path[first : last + 1][::-1], path[last + 1 :]])
+    s, length, j, flip = (int(x[q]) for x in (moves.a, moves.b, moves.c, moves.d))
+    segment = base[s : s + length]
+    oriented = segment[::-1] if flip else segment  # x, oriented ..., y as priced
+    ps, pe = sorted((int(where[segment[0]]), int(where[segment[-1]])))
+    if pe - ps != length - 1:
+        return None
+    rest = np.concatenate([path[:ps], path[pe + 1 :]])
+
+    def in_rest(cell: int) -> int:
+        at = int(where[cell])
+        return at - length if at > pe else at
+
+    px = in_rest(int(base[j]))
+    if j + 1 >= n:  # x ended the path
+        return np.concatenate([rest, oriented]) if px == rest.size - 1 else None
+    py = in_rest(int(base[j + 1]))
+    if py == px + 1:
+        return np.concatenate([rest[: px + 1], oriented, rest[px + 1 :]])
+    if py == px - 1:
+        return np.concatenate([rest[:px], oriented[::-1], rest[px:]])
+    return None
+
+
+def _apply(path: IntArray, moves: _Moves, q: int) -> IntArray:
+    """``path`` after move ``q``."""
+    if moves.kind[q] == 1:
+        a, b = int(moves.a[q]), int(moves.b[q])
+        return np.concatenate([path[:a], path[a : b + 1][::-1], path[b + 1 :]])
+    s, length, j, flip = (int(x[q]) for x in (moves.a, moves.b, moves.c, moves.d))
+    e = s + length - 1
+    segment = path[s : e + 1][::-1] if flip else path[s : e + 1]
+    rest = np.concatenate([path[:s], path[e + 1 :]])
+    at = j if j < s else j - length
+    return np.concatenate([rest[: at + 1], segment, rest[at + 1 :]])
