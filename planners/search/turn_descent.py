@@ -76,6 +76,16 @@ class TurnDescentResult:
 
 
 @dataclass(frozen=True)
+class _Round:
+    """What one round's move pricing reads of the path."""
+
+    padded: IntArray  # the path between two rests (-1)
+    where: IntArray  # each target's path index
+    sums: tuple[NDArray[np.float64], ...]  # prefix sums of the path's pair, turn, hop terms
+    count: IntArray | None  # prefix counts of the touched path indices; None: all touched
+
+
+@dataclass(frozen=True)
 class _Moves:
     """Candidate moves of one round, each with its predicted delta and its stretch."""
 
@@ -200,19 +210,12 @@ class TurnDescent:
         sums = tuple(np.concatenate([[0.0], np.cumsum(x)]) for x in (pair, turn, hop))
         where = np.empty(n, dtype=np.int64)
         where[path] = np.arange(n)
-        parts = [
-            self._or_opt(padded, where, sums, count),
-            self._two_opt(padded, where, sums, count),
-        ]
+        view = _Round(padded, where, sums, count)
+        parts = [self._or_opt(view), self._two_opt(view)]
         return _Moves(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
 
-    def _or_opt(
-        self,
-        padded: IntArray,
-        where: IntArray,
-        sums: tuple[NDArray[np.float64], ...],
-        count: IntArray | None,
-    ) -> _Moves:
+    def _or_opt(self, view: _Round) -> _Moves:
+        padded, where, sums, count = view.padded, view.where, view.sums, view.count
         n = padded.size - 2
         path = padded[1:-1]
         k = self.neighbours.shape[1]
@@ -292,13 +295,8 @@ class TurnDescent:
         put_s = self.terms.windows_s(put_w) - _inside(sums, n, j - CONTEXT + 1, j + CONTEXT)
         return np.asarray(gap_s[which] + put_s)
 
-    def _two_opt(
-        self,
-        padded: IntArray,
-        where: IntArray,
-        sums: tuple[NDArray[np.float64], ...],
-        count: IntArray | None,
-    ) -> _Moves:
+    def _two_opt(self, view: _Round) -> _Moves:
+        padded, where, sums, count = view.padded, view.where, view.sums, view.count
         n = padded.size - 2
         path = padded[1:-1]
         i = np.arange(1, n)
