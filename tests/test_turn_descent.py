@@ -72,6 +72,8 @@ def test_bad_windows_and_radius_are_refused() -> None:
         TurnDescent(field)(np.array([0, 1, 1, 2, 3, 4, 5, 6, 7]))
     with pytest.raises(ValueError, match="candidates"):
         TurnDescent(field, candidates=0)
+    with pytest.raises(ValueError, match="at most 7"):  # its two windows could overlap
+        TurnDescent(field, max_segment=8)
 
 
 def _all_moves(order: np.ndarray) -> list[np.ndarray]:

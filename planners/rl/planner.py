@@ -45,7 +45,7 @@ from planners.rl.rollout import (
     physics_rollout_estimate_s,
     rollout,
 )
-from planners.search.turn_descent import TurnDescent
+from planners.search.turn_descent import TurnDescent, turn_descent_build_s
 
 __all__ = ["RLPlanner"]
 
@@ -190,10 +190,14 @@ class RLPlanner:
         own (``info["resplit"]``: how many rollouts it was for).
         """
         deadline = None if limit is None else watch.started + 0.95 * limit
-        descent = None if self.polish is None else TurnDescent(field)
         t0 = time.perf_counter()
         tour, extra = physics_rollout(model, field, deadline=deadline, threads=self.threads)
         t1 = time.perf_counter()
+        descent = None
+        if self.polish is not None and (
+            deadline is None or t1 + turn_descent_build_s(field) < deadline
+        ):
+            descent = TurnDescent(field)
         best, best_s, resplit, moves = self._finish(field, tour, deadline, descent)
         need = time.perf_counter() - t0
         more = {"resplit": resplit, "descent_moves": moves}
@@ -235,10 +239,11 @@ class RLPlanner:
         """A rollout's tour or one from its visiting order, descended and split, the faster.
 
         Returns the tour, its mission time, 1 where the order's tour won (else 0) and the moves
-        the descent applied. Without a descent (``polish=None``) the rollout stands.
+        the descent applied. With ``polish=None`` the rollout stands; without a descent (no time
+        was left to build it) the order is only split.
         """
         own = score_tour(field, tour).mission_time_s if tour else float("inf")
-        if descent is None or not tour:
+        if self.polish is None or not tour:
             return tour, own, 0, 0
         order = [field.start, *(int(c) for c in tour[1:] if c != field.start)]
         if len(order) != field.n_targets:
@@ -246,7 +251,7 @@ class RLPlanner:
         split_s = split_time_s(field, "time") if field.drone.limited else 0.0
         until = None if deadline is None else deadline - split_s
         moves = 0
-        if until is None or time.perf_counter() < until:
+        if descent is not None and (until is None or time.perf_counter() < until):
             found = descent(field.target_position[np.asarray(order)], deadline=until)
             order, moves = [int(c) for c in field.targets[found.order]], found.moves
         if not field.drone.limited:

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from agri_gym.costs import PathCostTerms, path_cost_terms
 from agri_gym.field import Field
 
-__all__ = ["TurnDescent", "TurnDescentResult"]
+__all__ = ["TurnDescent", "TurnDescentResult", "turn_descent_build_s"]
 
 #: An entry outside a window (see :meth:`agri_gym.costs.PathCostTerms.windows_s`).
 OUTSIDE = -2
@@ -48,6 +48,12 @@ OUTSIDE = -2
 CONTEXT = 3
 #: Or-opt and 2-opt moves whose stretches are closer than this are priced as one window.
 MERGED_WIDTH = 18
+#: The longest or-opt segment: a longer one's two windows could overlap although the move is
+#: wider than :data:`MERGED_WIDTH`, and the two-window price would be wrong.
+MAX_SEGMENT = 7
+#: Seconds per near leg of building the table of their shapes (measured here: 3-10 us on
+#: realistic fields, 24 us on a random field of many obstacles, whose near legs bend).
+BUILD_S_PER_LEG = 1.2e-5
 #: Moves a round that the total refuses tries one by one before the descent stops.
 FALLBACK_TRIES = 8
 #: Seconds per target of a round that prices every move, before one has been timed (measured
@@ -55,6 +61,11 @@ FALLBACK_TRIES = 8
 FIRST_ROUND_S_PER_TARGET = 1e-3
 
 IntArray = NDArray[np.int64]
+
+
+def turn_descent_build_s(field: Field, near_radius: int = 4) -> float:
+    """An estimate of the seconds :class:`TurnDescent` takes to build for ``field``."""
+    return BUILD_S_PER_LEG * field.n_targets * (2 * near_radius + 1) ** 2
 
 
 @dataclass(frozen=True)
@@ -105,7 +116,7 @@ class TurnDescent:
     Args:
         field: the field (its drone's motion model prices the moves).
         candidates: how many nearest targets each target's moves join it to (>= 1).
-        max_segment: the longest segment an or-opt moves (>= 1).
+        max_segment: the longest segment an or-opt moves (1 .. :data:`MAX_SEGMENT`).
         near_radius: legs kept ready between targets at most this many cells apart
             (:func:`agri_gym.costs.path_cost_terms`); the candidates are almost always nearer.
     """
@@ -116,6 +127,8 @@ class TurnDescent:
         for name, value in (("candidates", candidates), ("max_segment", max_segment)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        if max_segment > MAX_SEGMENT:
+            raise ValueError(f"max_segment must be at most {MAX_SEGMENT}, got {max_segment}")
         self.field = field
         self.max_segment = max_segment
         self.terms: PathCostTerms = path_cost_terms(field, near_radius=near_radius)
@@ -131,7 +144,10 @@ class TurnDescent:
             order: target positions, the start first.
             deadline: a ``time.perf_counter()`` instant; no round starts that would end past
                 it if it took as long as the longest round so far (the first:
-                :data:`FIRST_ROUND_S_PER_TARGET` per target). ``None``: none.
+                :data:`FIRST_ROUND_S_PER_TARGET` per target, measured on policies' paths; a
+                first round over many long legs that bend round obstacles, a random order on
+                such a field, takes longer: each such leg's shape is computed once). ``None``:
+                none.
         """
         path = np.asarray(order, dtype=np.int64).copy()
         n = self.field.n_targets
