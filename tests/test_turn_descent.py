@@ -147,3 +147,15 @@ def test_the_rl_polish_runs_the_turn_descent_only_where_the_drone_stops_to_turn(
     paper = PathPolish(Field.rectangle(2, 6), seed=0)
     tour, _ = paper(cells, None)
     assert paper.turn_moves == 0  # distance only: the shared descent alone
+
+
+def test_pricing_in_chunks_changes_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    from planners.search import turn_descent
+
+    field = _field(7, 7, 7, 2.5)
+    order = _order(field, np.random.default_rng(7))
+    whole = TurnDescent(field)(order)
+    monkeypatch.setattr(turn_descent, "CHUNK", 97)  # many pieces, none aligned to a family
+    pieces = TurnDescent(field)(order)
+    np.testing.assert_array_equal(pieces.order, whole.order)
+    assert pieces.seconds == whole.seconds and pieces.rounds == whole.rounds

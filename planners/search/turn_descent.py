@@ -51,6 +51,9 @@ MERGED_WIDTH = 18
 #: The longest or-opt segment: a longer one's two windows could overlap although the move is
 #: wider than :data:`MERGED_WIDTH`, and the two-window price would be wrong.
 MAX_SEGMENT = 7
+#: Moves priced per array call: the windows' leg shapes of a round over 8,000 targets would
+#: otherwise take some 700 MB at once.
+CHUNK = 1 << 16
 #: Seconds per near leg of building the table of their shapes (measured here: 3-10 us on
 #: realistic fields, 24 us on a random field of many obstacles, whose near legs bend).
 BUILD_S_PER_LEG = 1.2e-5
@@ -264,17 +267,29 @@ class TurnDescent:
         s, length, j, r, e, lo, hi = (x[ok] for x in (s, length, j, r, e, lo, hi))
         delta = np.empty(s.size)
         near_ = hi - lo + 1 <= MERGED_WIDTH
-        m = np.flatnonzero(near_)
-        if m.size:
+        for m in _chunks(np.flatnonzero(near_)):
             t = lo[m, None] + np.arange(MERGED_WIDTH)[None, :]
             source = _or_opt_source(t, s[m], e[m], j[m], r[m])
-            window = np.where(t > hi[m, None], OUTSIDE, _take(padded, source))
-            delta[m] = self.terms.windows_s(window) - _inside(sums, n, lo[m], hi[m])
-        f = np.flatnonzero(~near_)
-        if f.size:
+            delta[m] = self._merged_delta(padded, sums, t, hi[m], source)
+        for f in _chunks(np.flatnonzero(~near_)):
             delta[f] = self._far_or_opt(padded, sums, s[f], e[f], j[f], r[f])
         kind = np.zeros(s.size, dtype=np.int64)
         return _Moves(delta, lo, hi, kind, s, length, j, r)
+
+    def _merged_delta(
+        self,
+        padded: IntArray,
+        sums: tuple[NDArray[np.float64], ...],
+        t: IntArray,
+        hi: IntArray,
+        source: IntArray,
+    ) -> NDArray[np.float64]:
+        """Moves priced as one window each, over old path indices ``t[:, 0] .. hi``.
+
+        ``source`` holds the old path index at each new one (``t``).
+        """
+        window = np.where(t > hi[:, None], OUTSIDE, _take(padded, source))
+        return self.terms.windows_s(window) - _inside(sums, padded.size - 2, t[:, 0], hi)
 
     def _far_or_opt(
         self,
@@ -335,15 +350,12 @@ class TurnDescent:
         lo, hi = a - CONTEXT, b + CONTEXT
         delta = np.empty(a.size)
         short = hi - lo + 1 <= MERGED_WIDTH
-        m = np.flatnonzero(short)
-        if m.size:
+        for m in _chunks(np.flatnonzero(short)):
             t = lo[m, None] + np.arange(MERGED_WIDTH)[None, :]
             inner = (t >= a[m, None]) & (t <= b[m, None])
             source = np.where(inner, a[m, None] + b[m, None] - t, t)
-            window = np.where(t > hi[m, None], OUTSIDE, _take(padded, source))
-            delta[m] = self.terms.windows_s(window) - _inside(sums, n, lo[m], hi[m])
-        f = np.flatnonzero(~short)
-        if f.size:
+            delta[m] = self._merged_delta(padded, sums, t, hi[m], source)
+        for f in _chunks(np.flatnonzero(~short)):
             af, bf = a[f, None], b[f, None]
             col = np.arange(2 * CONTEXT)[None, :]
             # o[i-3..i-1] then o[last], o[last-1], o[last-2]; o[i+2], o[i+1], o[i] then
@@ -362,6 +374,11 @@ class TurnDescent:
 
 
 _FIELDS = ("delta", "lo", "hi", "kind", "a", "b", "c", "d")
+
+
+def _chunks(index: IntArray) -> list[IntArray]:
+    """``index`` in pieces of at most :data:`CHUNK`."""
+    return [index[k : k + CHUNK] for k in range(0, index.size, CHUNK)]
 
 
 def _any(count: IntArray, lo: IntArray, hi: IntArray) -> NDArray[np.bool_]:
