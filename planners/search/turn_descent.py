@@ -101,11 +101,10 @@ class _Round:
 
 @dataclass(frozen=True)
 class _Moves:
-    """Candidate moves of one round, each with its predicted delta and its stretch."""
+    """Candidate moves of one round, each with its predicted delta and its windows."""
 
     delta: NDArray[np.float64]
-    lo: IntArray  # first and last path index the move (and its context) touches
-    hi: IntArray
+    windows: IntArray  # (B, 4): path indices lo, hi of its first window and of its second
     kind: IntArray  # 0: or-opt (a, b, c, d) = (start, length, insert after, reversed)
     a: IntArray  # 1: 2-opt (a, b) = (first, last) of the reversal
     b: IntArray
@@ -255,26 +254,26 @@ class TurnDescent:
             np.concatenate(x).astype(np.int64) for x in (starts, lengths, after, flipped)
         )
         e = s + length - 1
+        # the gap the segment leaves and where it goes; one window where they are close
+        windows = _windows_of(
+            np.minimum(s, j + 1) - CONTEXT,
+            np.maximum(e, j) + CONTEXT,
+            np.stack([s - CONTEXT, e + CONTEXT, j - CONTEXT + 1, j + CONTEXT], axis=1),
+        )
         ok = (j >= 0) & ((j < s - 1) | (j > e))
-        lo = np.minimum(s, j + 1) - CONTEXT
-        hi = np.maximum(e, j) + CONTEXT
         if count is not None:
-            merged = hi - lo + 1 <= MERGED_WIDTH
-            apart = _any(count, s - CONTEXT, e + CONTEXT) | _any(
-                count, j - CONTEXT + 1, j + CONTEXT
-            )
-            ok &= np.where(merged, _any(count, lo, hi), apart)
-        s, length, j, r, e, lo, hi = (x[ok] for x in (s, length, j, r, e, lo, hi))
+            ok &= _touched(count, windows)
+        s, length, j, r, e, windows = (x[ok] for x in (s, length, j, r, e, windows))
         delta = np.empty(s.size)
-        near_ = hi - lo + 1 <= MERGED_WIDTH
-        for m in _chunks(np.flatnonzero(near_)):
-            t = lo[m, None] + np.arange(MERGED_WIDTH)[None, :]
+        merged = _merged(windows)
+        for m in _chunks(np.flatnonzero(merged)):
+            t = windows[m, :1] + np.arange(MERGED_WIDTH)[None, :]
             source = _or_opt_source(t, s[m], e[m], j[m], r[m])
-            delta[m] = self._merged_delta(padded, sums, t, hi[m], source)
-        for f in _chunks(np.flatnonzero(~near_)):
-            delta[f] = self._far_or_opt(padded, sums, s[f], e[f], j[f], r[f])
+            delta[m] = self._merged_delta(padded, sums, t, windows[m, 1], source)
+        for f in _chunks(np.flatnonzero(~merged)):
+            delta[f] = self._far_or_opt(padded, sums, s[f], e[f], j[f], r[f], windows[f])
         kind = np.zeros(s.size, dtype=np.int64)
-        return _Moves(delta, lo, hi, kind, s, length, j, r)
+        return _Moves(delta, windows, kind, s, length, j, r)
 
     def _merged_delta(
         self,
@@ -299,6 +298,7 @@ class TurnDescent:
         e: IntArray,
         j: IntArray,
         r: IntArray,
+        windows: IntArray,
     ) -> NDArray[np.float64]:
         """Or-opt moves whose gap and insertion are priced as two windows."""
         n = padded.size - 2
@@ -310,9 +310,7 @@ class TurnDescent:
         gap = np.where(
             col < CONTEXT, first[:, None] - CONTEXT + col, last[:, None] + 1 + col - CONTEXT
         )
-        gap_s = self.terms.windows_s(_take(padded, gap)) - _inside(
-            sums, n, first - CONTEXT, last + CONTEXT
-        )
+        gap_s = self.terms.windows_s(_take(padded, gap))[which]
         length = (e - s + 1)[:, None]
         col = np.arange(int(length.max()) + 2 * CONTEXT)[None, :]
         # the segment between j and j + 1, turned when r
@@ -323,8 +321,8 @@ class TurnDescent:
             np.where(col < CONTEXT + length, seg, j[:, None] + 1 + col - CONTEXT - length),
         )
         put_w = np.where(col >= 2 * CONTEXT + length, OUTSIDE, _take(padded, put))
-        put_s = self.terms.windows_s(put_w) - _inside(sums, n, j - CONTEXT + 1, j + CONTEXT)
-        return np.asarray(gap_s[which] + put_s)
+        after = gap_s + self.terms.windows_s(put_w)
+        return np.asarray(after - _inside_windows(sums, n, windows))
 
     def _two_opt(self, view: _Round) -> _Moves:
         padded, where, sums, count = view.padded, view.where, view.sums, view.count
@@ -339,23 +337,24 @@ class TurnDescent:
             np.full(i.size, n - 1),  # the tail turned: o[i] ends the path
         ]
         a, b = np.concatenate(first), np.concatenate(last)
+        # the reversal's two ends; one window where they are close
+        windows = _windows_of(
+            a - CONTEXT,
+            b + CONTEXT,
+            np.stack([a - CONTEXT, a + CONTEXT - 1, b - CONTEXT + 1, b + CONTEXT], axis=1),
+        )
         ok = b > a
         if count is not None:
-            merged = b - a + 2 * CONTEXT + 1 <= MERGED_WIDTH
-            apart = _any(count, a - CONTEXT, a + CONTEXT - 1) | _any(
-                count, b - CONTEXT + 1, b + CONTEXT
-            )
-            ok &= np.where(merged, _any(count, a - CONTEXT, b + CONTEXT), apart)
-        a, b = a[ok], b[ok]
-        lo, hi = a - CONTEXT, b + CONTEXT
+            ok &= _touched(count, windows)
+        a, b, windows = a[ok], b[ok], windows[ok]
         delta = np.empty(a.size)
-        short = hi - lo + 1 <= MERGED_WIDTH
-        for m in _chunks(np.flatnonzero(short)):
-            t = lo[m, None] + np.arange(MERGED_WIDTH)[None, :]
+        merged = _merged(windows)
+        for m in _chunks(np.flatnonzero(merged)):
+            t = windows[m, :1] + np.arange(MERGED_WIDTH)[None, :]
             inner = (t >= a[m, None]) & (t <= b[m, None])
             source = np.where(inner, a[m, None] + b[m, None] - t, t)
-            delta[m] = self._merged_delta(padded, sums, t, hi[m], source)
-        for f in _chunks(np.flatnonzero(~short)):
+            delta[m] = self._merged_delta(padded, sums, t, windows[m, 1], source)
+        for f in _chunks(np.flatnonzero(~merged)):
             af, bf = a[f, None], b[f, None]
             col = np.arange(2 * CONTEXT)[None, :]
             # o[i-3..i-1] then o[last], o[last-1], o[last-2]; o[i+2], o[i+1], o[i] then
@@ -365,15 +364,12 @@ class TurnDescent:
             after = self.terms.windows_s(_take(padded, head)) + self.terms.windows_s(
                 _take(padded, tail)
             )
-            before = _inside(sums, n, a[f] - CONTEXT, a[f] + CONTEXT - 1) + _inside(
-                sums, n, b[f] - CONTEXT + 1, b[f] + CONTEXT
-            )
-            delta[f] = after - before
+            delta[f] = after - _inside_windows(sums, n, windows[f])
         zero = np.zeros(a.size, dtype=np.int64)
-        return _Moves(delta, lo, hi, np.ones(a.size, dtype=np.int64), a, b, zero, zero)
+        return _Moves(delta, windows, np.ones(a.size, dtype=np.int64), a, b, zero, zero)
 
 
-_FIELDS = ("delta", "lo", "hi", "kind", "a", "b", "c", "d")
+_FIELDS = ("delta", "windows", "kind", "a", "b", "c", "d")
 
 
 def _chunks(index: IntArray) -> list[IntArray]:
@@ -381,11 +377,30 @@ def _chunks(index: IntArray) -> list[IntArray]:
     return [index[k : k + CHUNK] for k in range(0, index.size, CHUNK)]
 
 
-def _any(count: IntArray, lo: IntArray, hi: IntArray) -> NDArray[np.bool_]:
-    """Whether path indices ``lo .. hi`` (clipped to the path) hold a touched one."""
+def _windows_of(lo: IntArray, hi: IntArray, apart: IntArray) -> IntArray:
+    """Each move's two windows (``(B, 4)``).
+
+    ``apart``'s two, or, where the move's whole stretch ``lo .. hi`` is at most
+    :data:`MERGED_WIDTH` wide, that stretch and an empty second one.
+    """
+    merged = hi - lo + 1 <= MERGED_WIDTH
+    one = np.stack([lo, hi, hi + 1, hi], axis=1)
+    return np.where(merged[:, None], one, apart)
+
+
+def _merged(windows: IntArray) -> NDArray[np.bool_]:
+    """Whether each move is priced as one window (its second is empty)."""
+    return np.asarray(windows[:, 2] > windows[:, 3])
+
+
+def _touched(count: IntArray, windows: IntArray) -> NDArray[np.bool_]:
+    """Whether a window of each move holds a touched path index (``count``: prefix counts)."""
     last = count.size - 2
-    lo, hi = np.clip(lo, 0, last), np.clip(hi, 0, last)
-    return np.asarray(count[hi + 1] - count[lo] > 0)
+    out = np.zeros(windows.shape[0], dtype=bool)
+    for lo, hi in (windows[:, :2].T, windows[:, 2:].T):
+        a, b = np.clip(lo, 0, last), np.clip(hi, 0, last)
+        out |= (lo <= hi) & (count[b + 1] - count[a] > 0)
+    return out
 
 
 def _changed(old: IntArray, new: IntArray) -> NDArray[np.bool_]:
@@ -405,6 +420,15 @@ def _take(padded: IntArray, index: IntArray) -> IntArray:
     q = index + 1
     inside = (q >= 0) & (q < padded.size)
     return np.where(inside, padded[np.clip(q, 0, padded.size - 1)], OUTSIDE)
+
+
+def _inside_windows(
+    sums: tuple[NDArray[np.float64], ...], n: int, windows: IntArray
+) -> NDArray[np.float64]:
+    """The path's own terms inside each move's two windows (``(B, 4)``, the second not empty)."""
+    return _inside(sums, n, windows[:, 0], windows[:, 1]) + _inside(
+        sums, n, windows[:, 2], windows[:, 3]
+    )
 
 
 def _inside(
@@ -453,15 +477,8 @@ def _or_opt_source(t: IntArray, s: IntArray, e: IntArray, j: IntArray, r: IntArr
 
 def _windows(n: int, moves: _Moves, q: int) -> list[tuple[int, int]]:
     """The stretches of path indices (clipped to the path) whose terms move ``q`` changes."""
-    lo, hi = int(moves.lo[q]), int(moves.hi[q])
-    if hi - lo + 1 <= MERGED_WIDTH:
-        spans = [(lo, hi)]
-    elif moves.kind[q] == 0:
-        s, e, j = int(moves.a[q]), int(moves.a[q] + moves.b[q] - 1), int(moves.c[q])
-        spans = [(s - CONTEXT, e + CONTEXT), (j - CONTEXT + 1, j + CONTEXT)]
-    else:
-        a, b = int(moves.a[q]), int(moves.b[q])
-        spans = [(a - CONTEXT, a + CONTEXT - 1), (b - CONTEXT + 1, b + CONTEXT)]
+    lo1, hi1, lo2, hi2 = (int(x) for x in moves.windows[q])
+    spans = [(lo1, hi1)] if lo2 > hi2 else [(lo1, hi1), (lo2, hi2)]
     return [(max(x, 0), min(y, n - 1)) for x, y in spans]
 
 
@@ -474,8 +491,8 @@ def _apply_where_it_is(path: IntArray, base: IntArray, moves: _Moves, q: int) ->
     n = base.size
     where = np.empty(n, dtype=np.int64)
     where[path] = np.arange(n)
-    lo, hi = int(moves.lo[q]), int(moves.hi[q])
-    if hi - lo + 1 <= MERGED_WIDTH:  # one stretch rearranged in place
+    lo, hi, lo2, hi2 = (int(x) for x in moves.windows[q])
+    if lo2 > hi2:  # one stretch rearranged in place
         x, y = max(lo, 0), min(hi, n - 1)
         old, new = base[x : y + 1], _apply(base, moves, q)[x : y + 1]
         at, size = int(where[old[0]]), old.size
