@@ -45,7 +45,7 @@ from planners.rl.rollout import (
     physics_rollout_estimate_s,
     rollout,
 )
-from planners.search.turn_descent import TurnDescent, turn_descent_build_s
+from planners.search.turn_descent import TurnDescent
 
 __all__ = ["RLPlanner"]
 
@@ -193,11 +193,7 @@ class RLPlanner:
         t0 = time.perf_counter()
         tour, extra = physics_rollout(model, field, deadline=deadline, threads=self.threads)
         t1 = time.perf_counter()
-        descent = None
-        if self.polish is not None and (
-            deadline is None or t1 + turn_descent_build_s(field) < deadline
-        ):
-            descent = TurnDescent(field)
+        descent = None if self.polish is None else TurnDescent.within(field, deadline)
         best, best_s, resplit, moves = self._finish(field, tour, deadline, descent)
         need = time.perf_counter() - t0
         more = {"resplit": resplit, "descent_moves": moves}

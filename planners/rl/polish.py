@@ -24,7 +24,7 @@ from agri_gym.costs import tour_time_s
 from agri_gym.field import Field
 from planners.search.legs import DENSE_MAX_TARGETS, LegCosts, leg_costs
 from planners.search.local_search import descend
-from planners.search.turn_descent import TurnDescent, turn_descent_build_s
+from planners.search.turn_descent import TurnDescent
 
 __all__ = [
     "CANDIDATES",
@@ -94,12 +94,9 @@ class PathPolish:
             after = tour_time_s(field, polished)
             if after < best_s:
                 best, best_s = polished, after
-        build_s = 0.0 if self._turns is not None else turn_descent_build_s(field)
-        if field.drone.motion != "paper" and (
-            deadline is None or time.perf_counter() + build_s < deadline
-        ):
-            if self._turns is None:
-                self._turns = TurnDescent(field)
+        if field.drone.motion != "paper" and self._turns is None:
+            self._turns = TurnDescent.within(field, deadline)
+        if self._turns is not None and (deadline is None or time.perf_counter() < deadline):
             start = np.asarray(field.target_position)[np.asarray(best, dtype=np.int64)]
             found = self._turns(start, deadline)
             turned = tuple(int(c) for c in np.asarray(field.targets)[found.order])

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from agri_gym.costs import PathCostTerms, path_cost_terms
 from agri_gym.field import Field
 
-__all__ = ["TurnDescent", "TurnDescentResult", "turn_descent_build_s"]
+__all__ = ["TurnDescent", "TurnDescentResult"]
 
 #: An entry outside a window (see :meth:`agri_gym.costs.PathCostTerms.windows_s`).
 OUTSIDE = -2
@@ -54,6 +54,8 @@ MAX_SEGMENT = 7
 #: Moves priced per array call: the windows' leg shapes of a round over 8,000 targets would
 #: otherwise take some 700 MB at once.
 CHUNK = 1 << 16
+#: Legs kept ready between targets at most this many cells apart on each axis.
+NEAR_RADIUS = 4
 #: Seconds per near leg of building the table of their shapes (measured here: 3-10 us on
 #: realistic fields, 24 us on a random field of many obstacles, whose near legs bend).
 BUILD_S_PER_LEG = 1.2e-5
@@ -64,11 +66,6 @@ FALLBACK_TRIES = 8
 FIRST_ROUND_S_PER_TARGET = 1e-3
 
 IntArray = NDArray[np.int64]
-
-
-def turn_descent_build_s(field: Field, near_radius: int = 4) -> float:
-    """An estimate of the seconds :class:`TurnDescent` takes to build for ``field``."""
-    return BUILD_S_PER_LEG * field.n_targets * (2 * near_radius + 1) ** 2
 
 
 @dataclass(frozen=True)
@@ -124,7 +121,11 @@ class TurnDescent:
     """
 
     def __init__(
-        self, field: Field, candidates: int = 8, max_segment: int = 3, near_radius: int = 4
+        self,
+        field: Field,
+        candidates: int = 8,
+        max_segment: int = 3,
+        near_radius: int = NEAR_RADIUS,
     ) -> None:
         for name, value in (("candidates", candidates), ("max_segment", max_segment)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -136,6 +137,18 @@ class TurnDescent:
         self.terms: PathCostTerms = path_cost_terms(field, near_radius=near_radius)
         k = min(candidates, max(field.n_targets - 1, 1))
         self.neighbours: IntArray = np.asarray(field.nearest_targets(k)[0], dtype=np.int64)
+
+    @classmethod
+    def within(cls, field: Field, deadline: float | None) -> TurnDescent | None:
+        """The default descent for ``field``, or ``None`` where building it would not end first.
+
+        The build is estimated at :data:`BUILD_S_PER_LEG` per near leg; ``deadline`` is a
+        ``time.perf_counter()`` instant (``None``: none).
+        """
+        build_s = BUILD_S_PER_LEG * field.n_targets * (2 * NEAR_RADIUS + 1) ** 2
+        if deadline is not None and time.perf_counter() + build_s >= deadline:
+            return None
+        return cls(field)
 
     def __call__(
         self, order: IntArray | list[int], deadline: float | None = None
