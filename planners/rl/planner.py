@@ -71,7 +71,8 @@ class RLPlanner:
             ``"physics"``).
         polish: ``"local-search"`` (the default): the canvas policy's best open
             path ends with the shared 2-opt / or-opt descent (:mod:`planners.rl.polish`, kept only
-            where the field's own flight time says it is faster; ``info["polish"]``); ``None``:
+            where the field's own flight time says it is faster, then the turn-aware one where
+            the drone stops to turn; ``info["polish"]``); ``None``:
             the policy's tour as rolled out (the labelled variant ``rl-policy``). With the
             default, a physics policy's rollouts (sorties inside) start the turn-aware descent
             of their visiting order (:class:`planners.search.TurnDescent`), which the exact
