@@ -24,9 +24,9 @@ whose windows hold a target whose neighbours changed or one of an improving move
 every other move prices as it did. The start stays first. Nothing here scores a tour: the
 caller ranks the result by the scorer's own objective.
 
-Measured (docs/rl.md): on a 316-target 20x20 field under stop-and-turn, a policy's path of
-553.2 s descends to 484.3 s in 18 rounds (~1.6 s here); on a 2,068-target 50x50 field,
-2,943.2 s to 2,172.8 s in 20 rounds (~10 s).
+Measured by an ad-hoc script (docs/rl.md): on a 316-target 20x20 field under stop-and-turn,
+a policy's path of 553.2 s descends to 484.3 s in 18 rounds (~1.6 s here); on a 2,068-target
+50x50 field, 2,943.2 s to 2,172.8 s in 20 rounds (~10 s).
 """
 
 from __future__ import annotations
