@@ -21,6 +21,7 @@ __all__ = [
     "cell_array",
     "check_choice",
     "check_finite_float",
+    "check_grid",
     "check_int",
     "check_int_pair",
     "check_mapping",
@@ -194,3 +195,19 @@ def _finite_seconds(value: object, name: str) -> float:
             f"{describe(value)}"
         )
     return result
+
+
+def check_grid(value: object, name: str, max_cells: int) -> tuple[int, int]:
+    """A ``(rows, cols)`` pair of positive ints with at most ``max_cells`` cells.
+
+    The message of the limit says what a canvas cell costs (the env's canvas observation).
+    """
+    h, w = check_int_pair(value, f"{name} (rows, cols)", 1)
+    if h * w > max_cells:
+        cells = h * w
+        shown = f"{cells:,}" if cells < 10**30 else describe(cells)
+        raise ValueError(
+            f"a {describe(h)} x {describe(w)} {name} has {shown} cells, over the limit of "
+            f"{max_cells:,} (1,000 x 1,000; the canvas observation takes ~170 bytes a cell)"
+        )
+    return h, w

@@ -55,6 +55,7 @@ from planners.reference import (
 from planners.reference.ortools_span import ORToolsSpanPlanner
 from planners.reference.pyvrp_fleet import PyVRPFleetPlanner
 from planners.rl import RLPlanner
+from planners.rl.fleet import SharedPolicyFleetPlanner
 
 __all__ = [
     "FLEET_PLANNERS",
@@ -111,6 +112,8 @@ FLEET_PLANNERS: dict[str, type] = {
     "fleet-mtsp": FleetMTSPPlanner,
     "fleet-ortools": ORToolsSpanPlanner,
     "fleet-pyvrp": PyVRPFleetPlanner,
+    # the physics policy flying each drone in the fleet env (issue 24.5)
+    "rl-fleet": SharedPolicyFleetPlanner,
 }
 
 

@@ -11,8 +11,8 @@ import numpy as np
 from gymnasium import spaces
 
 from agri_gym.checks import (
+    check_grid,
     check_int,
-    check_int_pair,
     check_non_negative_float,
     check_positive_int,
     check_seed,
@@ -234,7 +234,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             if field_generator is not None:
                 raise ValueError("a field_generator needs a fixed canvas=(H, W)")
             canvas = (field.rows, field.cols)
-        canvas_h, canvas_w = _grid(canvas, "canvas")
+        canvas_h, canvas_w = check_grid(canvas, "canvas", MAX_CANVAS_CELLS)
         if not isinstance(observation, str) or observation not in OBSERVATION_MODES:
             raise ValueError(
                 f"observation must be one of {OBSERVATION_MODES}, got {describe(observation)}"
@@ -243,8 +243,8 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             raise ValueError(f"reward must be one of {REWARDS}, got {describe(reward)}")
         if isinstance(window, bool) or not isinstance(window, int) or window < 1 or window % 2 == 0:
             raise ValueError(f"window must be a positive odd int, got {describe(window)}")
-        _grid((window, window), "window")
-        summary_h, summary_w = _grid(summary, "summary")
+        check_grid((window, window), "window", MAX_CANVAS_CELLS)
+        summary_h, summary_w = check_grid(summary, "summary", MAX_CANVAS_CELLS)
         self._dense_limit = (
             None if dense_limit is None else check_int(dense_limit, "dense_limit", 0)
         )
@@ -504,15 +504,22 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         added = flight.fly(a_cell, b_cell, leg * self._speed)
         flight.visit(pos)
         if flight.limited and self._n_uncovered == 0:
-            # the last target: fly home and land, the mission ends at the station
-            home = self.field.leg_distance_m(b_cell, self.field.start)
-            added += flight.fly(b_cell, self.field.start, home)
-            flight.land()
-            self._tour.append(self.field.start)
-            self._current_pos = self._layout.start_position
+            added += self._land_for_good(flight)
         self._flight_time = flight.time_s
         if flight.limited:
             self._update_sortie_mask()
+        return added
+
+    def _land_for_good(self, flight: FlightState) -> float:
+        """The last target is sprayed: fly home and land (the mission ends at the station)."""
+        here = self._t_cells[self._current_pos]
+        added = flight.fly(
+            here, self.field.start, self.field.leg_distance_m(here, self.field.start)
+        )
+        flight.land()
+        self._tour.append(self.field.start)
+        self._current_pos = self._layout.start_position
+        self._flight_time = flight.time_s
         return added
 
     def _return_to_station(self) -> float:
@@ -562,6 +569,30 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         # the info's floats, read back from the float32 array once per move, not per step
         hx, hy = heading.tolist()
         self._heading_info = (hx, hy)
+
+    def cover(self, cells: Any) -> Any:
+        """Targets sprayed by another drone (a fleet's shared field): covered here from now on.
+
+        They leave the mask and the observation; the UAV does not fly unless they were the last
+        (then, as after its own last target, it flies home and lands). Returns the observation
+        now. ``ValueError`` for a cell that is not a target still uncovered.
+        """
+        positions = self.field.target_position
+        for cell in np.atleast_1d(np.asarray(cells)).tolist():
+            inside = is_integer(cell) and 0 <= cell < self.field.n_cells
+            pos = int(positions[cell]) if inside else -1
+            if pos < 0 or not self._uncovered[pos]:
+                raise ValueError(f"cell {describe(cell)} is not a target still to spray")
+            self._uncovered[pos] = False
+            self._n_uncovered -= 1
+            self._mask[self._layout.target_canvas[pos]] = False
+            self._observer.covered(pos)
+        flight = self._flight
+        if flight is not None and flight.limited:
+            if self._n_uncovered == 0 and self._current_pos != self._layout.start_position:
+                self._land_for_good(flight)
+            self._update_sortie_mask()
+        return self._observer.observe(self.state)
 
     def action_masks(self) -> np.ndarray:
         """Boolean mask over the action space: the targets not yet covered."""
@@ -627,19 +658,6 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-def _grid(value: Any, name: str) -> tuple[int, int]:
-    """A ``(rows, cols)`` pair of positive ints with at most :data:`MAX_CANVAS_CELLS` cells."""
-    h, w = check_int_pair(value, f"{name} (rows, cols)", 1)
-    if h * w > MAX_CANVAS_CELLS:
-        cells = h * w
-        shown = f"{cells:,}" if cells < 10**30 else describe(cells)
-        raise ValueError(
-            f"a {describe(h)} x {describe(w)} {name} has {shown} cells, over the limit of "
-            f"{MAX_CANVAS_CELLS:,} (1,000 x 1,000; the canvas observation takes ~170 bytes a cell)"
-        )
-    return h, w
 
 
 def replay(env: gym.Env[Any, Any], tour: Any, *, seed: int | None = None) -> float:

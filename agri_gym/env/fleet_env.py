@@ -10,6 +10,16 @@ mask of its valid actions (the targets nobody has covered, that fit its sortie's
 and wait always). Two drones choosing one target in a step: the lower-numbered gets it, the other's
 action is invalid (it stays, -1). An invalid action costs -1 and leaves the drone where it is.
 
+With ``observation="physics"`` each agent sees what one drone sees in
+:class:`~agri_gym.env.AgriSprayEnv` with ``observation="physics"`` (the physics policy's view:
+its own heading, liquid, battery and marginal times, every drone's sprays covered): the env
+keeps one single-drone env per drone, flies it with its drone's moves and shows it the others'
+sprays (:meth:`AgriSprayEnv.cover`), so one policy, its parameters shared, can fly every drone.
+Its mask offers the targets that single-drone env offers (what fits the tank and the battery)
+and ``home`` only where it offers the return; each step's ``infos[agent]["time_s"]`` is the
+drone's clock (take-off time plus the mission time so far, turnarounds included), and
+:meth:`AgriSprayFleetEnv.action_of_cell` maps a canvas cell to an action.
+
 When every target is covered the episode ends for all; the drones' tours (each in the sortie
 convention of :func:`agri_gym.score_tour`, a limited drone's ended at the station) are scored
 by :func:`agri_gym.score_fleet` with the env's :class:`agri_gym.FleetSpec` and take-off times
@@ -34,17 +44,26 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from agri_gym.bounds import lower_bound_s
-from agri_gym.checks import check_non_negative_float, check_positive_int, check_seed
+from agri_gym.checks import (
+    check_non_negative_float,
+    check_positive_int,
+    check_seed,
+    describe,
+    is_integer,
+)
+from agri_gym.env.env import AgriSprayEnv
 from agri_gym.field import Field, check_field
 from agri_gym.fleet import FleetScore, FleetSpec, check_launches_s, score_fleet
 from agri_gym.sorties import LIMIT_RTOL
 
-__all__ = ["CONFLICT_PENALTY", "AgriSprayFleetEnv", "replay_fleet"]
+__all__ = ["CONFLICT_PENALTY", "FLEET_OBSERVATIONS", "AgriSprayFleetEnv", "replay_fleet"]
 
 #: Reward lost per conflict in the final score.
 CONFLICT_PENALTY = 10.0
 #: The reward of an invalid action.
 INVALID_REWARD = -1.0
+#: ``"grid"``: the three planes; ``"physics"``: each drone's single-drone physics view.
+FLEET_OBSERVATIONS = ("grid", "physics")
 
 
 class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
@@ -58,6 +77,8 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         max_cycles: steps before truncation (default ``4 * n_targets + 8``).
         launches_s: each drone's launch time of each sortie, as :func:`agri_gym.score_fleet`
             takes them (a plan's ``PlanResult.launches_s``; default none).
+        observation: one of :data:`FLEET_OBSERVATIONS` (module docstring).
+        canvas: with ``"physics"``, the single-drone envs' canvas (default: the field's own).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"name": "agrispray_fleet_v0", "render_modes": []}
@@ -70,6 +91,8 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         start_s: Sequence[float] | None = None,
         max_cycles: int | None = None,
         launches_s: Sequence[Sequence[float]] | None = None,
+        observation: str = "grid",
+        canvas: tuple[int, int] | None = None,
     ) -> None:
         self.field = check_field(field if field is not None else Field.rectangle(6, 6))
         k = check_positive_int(n_drones, "n_drones")
@@ -97,10 +120,25 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         self.agents: list[str] = []
         self.home = n
         self.wait = n + 1
-        shape = (3, self.field.rows, self.field.cols)
+        if not isinstance(observation, str) or observation not in FLEET_OBSERVATIONS:
+            raise ValueError(
+                f"observation must be one of {FLEET_OBSERVATIONS}, got {describe(observation)}"
+            )
+        self.observation = observation
+        # one single-drone env per drone: its view (and its clock) in the physics mode
+        self.views = (
+            [AgriSprayEnv(self.field, canvas=canvas, observation="physics") for _ in range(k)]
+            if observation == "physics"
+            else []
+        )
+        plane = (
+            self.views[0].observation_space
+            if self.views
+            else spaces.Box(0.0, 1.0, (3, self.field.rows, self.field.cols), dtype=np.float32)
+        )
         self._obs_space = spaces.Dict(
             {
-                "observation": spaces.Box(0.0, 1.0, shape, dtype=np.float32),
+                "observation": plane,
                 "action_mask": spaces.MultiBinary(n + 2),
             }
         )
@@ -131,6 +169,8 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         self.load = [float(self._dose[self._start_pos])] * k  # each first sortie carries it
         self.cycles = 0
         self.score: FleetScore | None = None
+        self._views_obs = [view.reset()[0] for view in self.views]
+        self._views_s = [0.0] * len(self.views)  # each view's mission time so far
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -147,9 +187,42 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         if np.isfinite(self._tank):
             mask[: self.field.n_targets] &= self.load[d] + self._dose <= self._tank
         mask[self.home] = mask[self.wait] = 1
+        if self.views:
+            offered = self.views[d].action_masks()
+            layout = self.views[d].layout
+            mask[: self.field.n_targets] &= offered[layout.target_canvas]
+            mask[self.home] = offered[layout.target_canvas[self._start_pos]]
         return mask
 
+    def action_of_cell(self, cell: int) -> int:
+        """The action that flies to a canvas cell of the physics view (the station's: ``home``).
+
+        ``ValueError`` for a canvas cell that is not a target of the field.
+        """
+        if not self.views:
+            raise ValueError('action_of_cell needs observation="physics"')
+        view = self.views[0]
+        inside = is_integer(cell) and 0 <= int(cell) < view.canvas[0] * view.canvas[1]
+        field_cell = view.action_to_cell(int(cell)) if inside else -1
+        pos = int(self.field.target_position[field_cell]) if field_cell >= 0 else -1
+        if pos < 0:
+            raise ValueError(f"canvas cell {cell} is not a target of the field")
+        return self.home if pos == self._start_pos else pos
+
+    def time_s(self, agent: str) -> float:
+        """The drone's clock: its take-off time plus its mission so far (physics mode)."""
+        if not self.views:
+            raise ValueError('time_s needs observation="physics"')
+        d = self.possible_agents.index(agent)
+        return self.start_s[d] + self._views_s[d]
+
     def _observations(self) -> dict[str, Any]:
+        if self.views:
+            return {
+                agent: {"observation": self._views_obs[d], "action_mask": self._mask(d)}
+                for d, agent in enumerate(self.possible_agents)
+                if agent in self.agents
+            }
         grid = np.zeros((3, self.field.rows * self.field.cols), dtype=np.float32)
         grid[0, self.field.targets[self.covered]] = 1.0
         cells = [int(self.field.targets[p]) for p in self.at]
@@ -177,11 +250,13 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
             a = int(actions[agent])
             if a == self.wait:
                 continue
-            if a == self.home:
+            if a == self.home and (not self.views or self._mask(d)[a]):
                 if self.at[d] != self._start_pos:
+                    self._fly_view(d, self._start_pos)
                     self.tours[d].append(self.field.start)
                     self.at[d], self.load[d] = self._start_pos, 0.0
             elif 0 <= a < self.field.n_targets and self._mask(d)[a]:
+                self._fly_view(d, a)
                 self.tours[d].append(int(self.field.targets[a]))
                 self.covered[a] = True
                 self.at[d] = a
@@ -192,6 +267,8 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         done = bool(self.covered.all())
         cut = not done and self.cycles >= self.max_cycles
         infos: dict[str, Any] = {a: {} for a in self.agents}
+        if self.views:
+            infos = {a: {"time_s": self.time_s(a)} for a in self.agents}
         if done:
             self.score = self._final_score()
             final = -self.score.makespan_s / self._scale() - CONFLICT_PENALTY * len(
@@ -199,13 +276,28 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
             )
             for agent in self.agents:
                 rewards[agent] += final
-                infos[agent] = {"fleet_score": self.score, "makespan_s": self.score.makespan_s}
+                infos[agent].update(fleet_score=self.score, makespan_s=self.score.makespan_s)
         obs = self._observations()
         terminations = dict.fromkeys(self.agents, done)
         truncations = dict.fromkeys(self.agents, cut)
         if done or cut:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
+
+    def _fly_view(self, d: int, pos: int) -> None:
+        """Drone ``d``'s single-drone env flies to ``pos`` (the others' see it sprayed)."""
+        if not self.views:
+            return
+        view = self.views[d]
+        cell = int(self.field.targets[pos])
+        if pos == self._start_pos and not view.action_masks()[view.cell_to_action(cell)]:
+            return  # the return is pointless there (nothing left, or nothing sprayed yet)
+        self._views_obs[d], _, _, _, info = view.step(view.cell_to_action(cell))
+        self._views_s[d] = float(info["mission_time_s"])
+        if pos != self._start_pos:
+            for e, other in enumerate(self.views):
+                if e != d:
+                    self._views_obs[e] = other.cover([cell])
 
     def fleet_tours(self) -> list[tuple[int, ...]]:
         """Each drone's tour so far (a limited drone's closed at the station)."""

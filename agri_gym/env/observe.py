@@ -66,6 +66,7 @@ class CanvasObserver:
         base[3, layout.canvas_of_cell[kinds == CellKind.NOFLY]] = 1.0
         base[4, layout.canvas_of_cell] = 1.0
         self._base = base
+        self._target_canvas = layout.target_canvas
 
     def reset(self, state: EnvState) -> None:
         """Dynamic channels at the start of an episode."""
@@ -86,6 +87,13 @@ class CanvasObserver:
         obs[0, tc[pos]] = 0.0
         obs[1, tc[pos]] = 1.0
         obs[2, tc[pos]] = 1.0
+        self._fresh = False
+
+    def covered(self, pos: int) -> None:
+        """Target position ``pos`` was sprayed by another drone (the UAV stays where it is)."""
+        obs, tc = self._buf, self._target_canvas
+        obs[0, tc[pos]] = 0.0
+        obs[1, tc[pos]] = 1.0
         self._fresh = False
 
     def local_leg(self, prev: int, pos: int) -> float | None:
@@ -338,6 +346,14 @@ class WindowObserver:
         # from the integer count, so the share never drifts by rounding
         ucount[block] -= 1
         summ[0, br, bc] = ucount[block] * self._weight[block]
+
+    def covered(self, pos: int) -> None:
+        """Target position ``pos`` was sprayed by another drone (the UAV stays where it is)."""
+        p = self._half
+        r, c = self._target_row[pos] + p, self._target_col[pos] + p
+        self._pad[0, r, c] = 0.0
+        self._pad[1, r, c] = 1.0
+        self._cover_block(self._block_of_target[pos])
 
     def local_leg(self, prev: int, pos: int) -> float | None:
         """The leg's time from the window table when ``pos`` lies in ``prev``'s window."""
