@@ -166,3 +166,33 @@ def test_energy_penalty_is_in_watt_hours() -> None:
     full = T40.empty_mass_kg + 4.0  # type: ignore[operator]
     assert -float(r) == pytest.approx(10.0 * float(T40.power_w(0.0, full)) / 3600.0)
     assert math.isfinite(float(r))
+
+
+@pytest.mark.parametrize("name", ["turns-tank", "paper-tank"])
+def test_the_physics_view_without_the_dense_matrix_is_the_dense_views(name: str) -> None:
+    # past the dense limit the leg row to every target is computed once a position and read by
+    # the observation and the sortie mask: a row kept from an earlier position would show here
+    field = _field(name)
+    dense = AgriSprayEnv(field, observation="physics")
+    rows = AgriSprayEnv(field, observation="physics", dense_limit=0)
+    rng = np.random.default_rng(3)
+    dense.reset()
+    rows.reset()
+    while dense.action_masks().any():
+        np.testing.assert_array_equal(dense.action_masks(), rows.action_masks())
+        # in seconds: the observation divides by the layout's longest leg, which without the
+        # matrix is an upper bound of it
+        a, b = dense.state, rows.state
+        assert a.marginal_s is not None and b.marginal_s is not None
+        np.testing.assert_allclose(a.marginal_s, b.marginal_s, rtol=1e-9, atol=1e-12)
+        if name == "paper-tank":  # at constant speed a target's marginal time is its leg's
+            todo = np.flatnonzero(b.uncovered)
+            legs = rows.layout.leg_times_s(b.position, todo)
+            np.testing.assert_allclose(b.marginal_s[todo], legs, rtol=1e-12)
+        action = int(rng.choice(np.flatnonzero(dense.action_masks())))
+        _, _, done, _, info_a = dense.step(action)
+        _, _, _, _, info_b = rows.step(action)
+        assert info_a["mission_time_s"] == pytest.approx(info_b["mission_time_s"], rel=1e-12)
+        if done:
+            break
+    assert dense.tour == rows.tour and len(dense.tour) > field.n_targets

@@ -336,6 +336,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._uncovered[start_pos] = False
         self._n_uncovered = fld.n_targets - 1
         self._current_pos = start_pos
+        self._row_at = -1  # the position of the leg row held (none yet)
         self._tour = [fld.start]
         self._flight_time = 0.0
         self._steps = 0
@@ -363,7 +364,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         if self.observation_mode == "physics":
             layout = self._layout
             every = np.arange(layout.targets.size)
-            legs = layout.leg_times_s(self._current_pos, every)
+            legs = self._legs_from_here(every)
             marginal = legs if flight is None else flight.marginal_s(self._current_pos, every, legs)
             offered = read_only(self._mask)
             if flight is not None and self._mask[self._station_action]:
@@ -550,11 +551,20 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._mask[:] = False
         candidates = np.flatnonzero(self._uncovered)
         if candidates.size:
-            legs = self._layout.leg_times_s(self._current_pos, candidates)
+            legs = self._legs_from_here(candidates)
             fit = flight.fits(self._current_pos, candidates, legs)
             self._mask[self._layout.target_canvas[candidates[fit]]] = True
             if flight.sortie_targets > 0:
                 self._mask[self._station_action] = True
+
+    def _legs_from_here(self, positions: np.ndarray) -> np.ndarray:
+        """Leg times from the UAV to ``positions`` (physics: the row to all, once a position)."""
+        if self.observation_mode != "physics":
+            return self._layout.leg_times_s(self._current_pos, positions)
+        if self._row_at != self._current_pos:
+            self._row = self._layout.leg_times_s(self._current_pos, np.arange(self._n_targets))
+            self._row_at = self._current_pos
+        return self._row[positions]
 
     def _set_heading(self, prev: int, pos: int) -> None:
         # The chord, not the last segment of an obstacle detour: that needs the leg's polyline
