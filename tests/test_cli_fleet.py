@@ -81,9 +81,30 @@ def test_two_drones_on_a_drawn_field(
     }
 
 
+@pytest.mark.parametrize("planner", ["fleet-mtsp", "rl-fleet"])
+def test_a_fleet_planner_plans_from_the_command_line(
+    planner: str, art: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    if planner == "rl-fleet":
+        pytest.importorskip("sb3_contrib")
+    plan = tmp_path / "fleet.json"
+    rc, _, err = _run(["plan", "--field", str(art), "--planner", planner, "--seed", "0",
+                         "--drones", "2", "--motion", "stop-and-turn", "--time-limit", "3",
+                         "--out", str(plan)], capsys)  # fmt: skip
+    assert rc == 0, err
+    record = json.loads(plan.read_text())
+    assert record["planner"] == planner and len(record["tours"]) == 2
+    fld = Field.from_ascii(ART, drone=DroneSpec(motion="stop-and-turn"))
+    score = score_fleet(fld, record["tours"], fleet=FleetSpec(2), start_s=record["start_s"],
+                        launches_s=record["launches_s"])  # fmt: skip
+    assert score.valid and score.conflicts == (), score.problems
+    assert record["makespan_s"] == pytest.approx(score.makespan_s, rel=1e-12)
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
+        (["--planner", "fleet-mtsp"], "--planner fleet-mtsp plans fleets: give --drones K"),
         (["--drones", "0"], "--drones"),
         (["--drones", "two"], "--drones"),
         (["--separation", "5"], "--separation needs --drones"),
@@ -98,7 +119,8 @@ def test_bad_fleet_options_are_refused_before_planning(
     message: str,
 ) -> None:
     out_path = tmp_path / "fleet.json"
-    rc, _, err = _run(["plan", "--field", str(art), "--planner", "greedy",
+    planner = [] if "--planner" in extra else ["--planner", "greedy"]
+    rc, _, err = _run(["plan", "--field", str(art), *planner,
                        "--out", str(out_path), *extra], capsys)  # fmt: skip
     assert rc == 2
     assert message in err and "Traceback" not in err

@@ -322,7 +322,8 @@ def _add_plan(sub: Any) -> None:
     plan.add_argument(
         "--planner",
         default=DEFAULT_PLANNER,
-        help=f"registry name or bench label (default {DEFAULT_PLANNER})",
+        help=f"registry name or bench label (default {DEFAULT_PLANNER}); with --drones K also "
+        "a fleet planner (rl-fleet, fleet-mtsp, fleet-ortools, fleet-pyvrp)",
     )
     _add_run_options(plan)
     plan.add_argument(

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import planners
 from agri_gym.bounds import lower_bound_s
 from agri_gym.env.render import plot_tour
 from agri_gym.field import Field
@@ -71,11 +72,17 @@ def run_plan_command(args: argparse.Namespace) -> int:
         raise ValueError("--drones: a fleet plan is written by --out (.json, .html, missions)")
     if args.drones == 1 and args.separation is not None:
         raise ValueError("--separation needs --drones K with K >= 2")
+    native = args.planner in planners.FLEET_PLANNERS  # fleet-mtsp, rl-fleet ...: fleets only
+    if native and args.drones == 1:
+        raise ValueError(f"--planner {args.planner} plans fleets: give --drones K with K >= 2")
     instance = load_instance(args)
     fld = instance.field
     t_field = time.perf_counter() - t_start
-    specs = bench.resolve_specs([args.planner])
-    spec = specs[0]
+    spec = (
+        bench.PlannerSpec.of(args.planner, args.planner)
+        if native
+        else bench.resolve_specs([args.planner])[0]
+    )
     if args.param:
         spec = bench.PlannerSpec.of(
             spec.label,
