@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 
 import numpy as np
 import pytest
@@ -15,10 +16,11 @@ from agri_gym.env import AgriSprayEnv
 from agri_gym.field import CellKind
 from agri_gym.fleet import FleetSpec, score_fleet
 from agri_gym.generators import realistic_field
+from planners.rl.policy import PHYSICS_WEIGHTS
 
-pytest.importorskip("pettingzoo")
-
-from agri_gym.env.fleet_env import AgriSprayFleetEnv, replay_fleet
+needs_pettingzoo = pytest.mark.skipif(
+    importlib.util.find_spec("pettingzoo") is None, reason="pettingzoo (the rl extra) is absent"
+)
 
 
 def _mission_field(n: int = 8, seed: int = 0) -> Field:
@@ -58,6 +60,11 @@ def test_cover_takes_the_cells_out_of_the_mask_and_the_observation(observation: 
     for bad in (3, 0, -1, 20, 2.5):
         with pytest.raises(ValueError, match="not a target still to spray"):
             env.cover([bad])
+    # nothing is covered by a call that refuses one of its cells
+    for bad in ([4, 999], [4, 4]):
+        with pytest.raises(ValueError, match=r"not a target still to spray|given twice"):
+            env.cover(bad)
+        assert env.action_masks()[env.cell_to_action(4)] and env.state.n_uncovered == 17
 
 
 def test_cover_of_every_target_left_leaves_nothing_to_offer() -> None:
@@ -76,6 +83,7 @@ def test_cover_of_every_target_left_leaves_nothing_to_offer() -> None:
     assert env.state.flight_time_s > before
 
 
+@needs_pettingzoo
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10_000), share=st.floats(0.2, 0.8))
 def test_a_drone_covered_by_others_flies_its_own_targets_as_the_scorer_times_them(
@@ -83,6 +91,8 @@ def test_a_drone_covered_by_others_flies_its_own_targets_as_the_scorer_times_the
 ) -> None:
     # two drones' tours replayed in the physics views: each view's flight time is score_tour's
     # for that drone alone on the field of its own targets, whatever the other one sprayed
+    from agri_gym.env.fleet_env import AgriSprayFleetEnv, replay_fleet
+
     field = _mission_field(5, seed % 7)
     rng = np.random.default_rng(seed)
     others = [int(c) for c in rng.permutation(field.targets) if c != field.start]
@@ -100,15 +110,21 @@ def test_a_drone_covered_by_others_flies_its_own_targets_as_the_scorer_times_the
         assert env.views[d].state.flight_time_s == pytest.approx(alone.flight_time_s, rel=1e-9)
 
 
+@needs_pettingzoo
 def test_the_physics_fleet_env_passes_the_parallel_api_test() -> None:
     from pettingzoo.test import parallel_api_test
+
+    from agri_gym.env.fleet_env import AgriSprayFleetEnv
 
     parallel_api_test(
         AgriSprayFleetEnv(_mission_field(5), n_drones=2, observation="physics"), num_cycles=100
     )
 
 
+@needs_pettingzoo
 def test_the_physics_view_maps_canvas_cells_to_actions() -> None:
+    from agri_gym.env.fleet_env import AgriSprayFleetEnv
+
     field = _mission_field(6, seed=1)
     env = AgriSprayFleetEnv(field, n_drones=2, observation="physics")
     obs, _ = env.reset()
@@ -129,19 +145,39 @@ def test_the_physics_view_maps_canvas_cells_to_actions() -> None:
         AgriSprayFleetEnv(field, n_drones=2, observation="pixels")
 
 
-pytest.importorskip("sb3_contrib")
+@needs_pettingzoo
+def test_the_clock_waits_for_the_station_slot() -> None:
+    # a 1 x 5 strip, one target a sortie here, 30 s turnarounds, one slot: drone 0 lands at 2 s
+    # (5 m out and back at 5 m/s) and refills until 32 s; drone 1, off at 2 s, lands at 6 s
+    # and waits 26 s for the slot: ready at 62 s
+    from agri_gym.env.fleet_env import AgriSprayFleetEnv
 
-from planners.rl import DEFAULT_WEIGHTS  # noqa: E402
-from planners.rl import fleet as rl_fleet  # noqa: E402
-from planners.rl.policy import PHYSICS_WEIGHTS  # noqa: E402
+    base = Field.rectangle(1, 5)
+    field = base.with_drone(DroneSpec(tank_l=2.5 * float(base.target_dose_l[1]), turnaround_s=30.0))
+    fleet = FleetSpec(2, separation_m=0.0)  # the drones share the strip: no separation check
+    env = AgriSprayFleetEnv(field, 2, fleet, start_s=[0.0, 2.0], observation="physics")
+    env.reset()
+    env.step({"drone_0": 1, "drone_1": 2})
+    env.step({"drone_0": env.home, "drone_1": env.home})
+    assert env.time_s("drone_0") == pytest.approx(32.0)
+    assert env.time_s("drone_1") == pytest.approx(62.0)
+    _, _, done, _, _ = env.step({"drone_0": 3, "drone_1": 4})
+    assert all(done.values()) and env.score is not None and env.score.valid
+    assert sum(env.score.waits_s) == pytest.approx(26.0)  # the scorer's wait is the same
 
-needs_physics = pytest.mark.skipif(
-    not PHYSICS_WEIGHTS.is_file(), reason="the shipped physics policy is absent"
+
+needs_rl = pytest.mark.skipif(
+    any(importlib.util.find_spec(m) is None for m in ("sb3_contrib", "pettingzoo"))
+    or not PHYSICS_WEIGHTS.is_file(),
+    reason="the rl extra or the shipped physics policy is absent",
 )
 
 
-@needs_physics
+@needs_rl
 def test_a_fleet_rollout_sprays_every_target_once_and_scores_as_the_scorer() -> None:
+    from agri_gym.env.fleet_env import AgriSprayFleetEnv
+    from planners.rl import fleet as rl_fleet
+
     field = _mission_field(8, seed=3)
     fleet = FleetSpec(3)
     planner = planners.make("rl-fleet", n_drones=3)
@@ -155,11 +191,12 @@ def test_a_fleet_rollout_sprays_every_target_once_and_scores_as_the_scorer() -> 
     assert info["conflicts"] == len(score.conflicts) and info["appended_after_deadline"] == 0
 
 
-@needs_physics
+@needs_rl
 @pytest.mark.parametrize("polish", ["local-search", None])
 def test_rl_fleet_plans_a_conflict_free_fleet_that_replays_in_the_fleet_env(
     polish: str | None,
 ) -> None:
+    from agri_gym.env.fleet_env import AgriSprayFleetEnv, replay_fleet
     from planners.fleet import score_fleet_plan
 
     field = _mission_field(8, seed=2)
@@ -183,11 +220,12 @@ def test_rl_fleet_plans_a_conflict_free_fleet_that_replays_in_the_fleet_env(
         assert replay_fleet(env, result.tours) == pytest.approx(score.makespan_s, rel=1e-12)
 
 
-@needs_physics
+@needs_rl
 def test_rl_fleet_flies_rl_route_first_where_a_rollout_does_not_fit(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     from planners.fleet import score_fleet_plan
+    from planners.rl import fleet as rl_fleet
 
     monkeypatch.setattr(rl_fleet, "fleet_rollout_estimate_s", lambda field, k: 1e9)
     field = _mission_field(6, seed=4)
@@ -199,8 +237,10 @@ def test_rl_fleet_flies_rl_route_first_where_a_rollout_does_not_fit(
     assert "rl's giant tour split for the fleet" in result.info["fallback"]
 
 
-@needs_physics
+@needs_rl
 def test_rl_fleet_refuses_a_policy_that_is_not_a_physics_policy() -> None:
+    from planners.rl import DEFAULT_WEIGHTS
+
     with pytest.raises(ValueError, match="needs a physics policy"):
         planners.make("rl-fleet", n_drones=2, weights=DEFAULT_WEIGHTS)
     with pytest.raises(ValueError, match="polish"):

@@ -581,18 +581,19 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._heading_info = (hx, hy)
 
     def cover(self, cells: Any) -> Any:
-        """Targets sprayed by another drone (a fleet's shared field): covered here from now on.
+        """Targets another drone sprayed leave the mask and the observation; the observation now.
 
-        They leave the mask and the observation; the UAV does not fly unless they were the last
-        (then, as after its own last target, it flies home and lands). Returns the observation
-        now. ``ValueError`` for a cell that is not a target still uncovered.
+        The UAV does not fly unless they were the last (then it flies home and lands, as after
+        its own last target). ``ValueError`` (nothing covered) for a cell not a target to spray.
         """
-        positions = self.field.target_position
-        for cell in np.atleast_1d(np.asarray(cells)).tolist():
+        positions, todo = self.field.target_position, np.atleast_1d(np.asarray(cells)).tolist()
+        for cell in todo:  # every cell checked before any is covered
             inside = is_integer(cell) and 0 <= cell < self.field.n_cells
-            pos = int(positions[cell]) if inside else -1
-            if pos < 0 or not self._uncovered[pos]:
+            if not inside or positions[cell] < 0 or not self._uncovered[positions[cell]]:
                 raise ValueError(f"cell {describe(cell)} is not a target still to spray")
+        if len(set(todo)) < len(todo):
+            raise ValueError("a cell to cover is given twice")
+        for pos in positions[np.asarray(todo, dtype=np.int64)].tolist():
             self._uncovered[pos] = False
             self._n_uncovered -= 1
             self._mask[self._layout.target_canvas[pos]] = False

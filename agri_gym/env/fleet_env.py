@@ -17,8 +17,11 @@ keeps one single-drone env per drone, flies it with its drone's moves and shows 
 sprays (:meth:`AgriSprayEnv.cover`), so one policy, its parameters shared, can fly every drone.
 Its mask offers the targets that single-drone env offers (what fits the tank and the battery)
 and ``home`` only where it offers the return; each step's ``infos[agent]["time_s"]`` is the
-drone's clock (take-off time plus the mission time so far, turnarounds included), and
-:meth:`AgriSprayFleetEnv.action_of_cell` maps a canvas cell to an action.
+drone's clock, when it is next ready to fly: its take-off time, its flight so far and, for each
+return, the wait for a station slot (``FleetSpec.station_slots``, taken in the order the drones
+land) and the turnaround (a plan's launch holds are not the env's to know). A return after
+which nothing is left to spray ends with a turnaround the scorer does not count: the clock only
+orders the drones. :meth:`AgriSprayFleetEnv.action_of_cell` maps a canvas cell to an action.
 
 When every target is covered the episode ends for all; the drones' tours (each in the sortie
 convention of :func:`agri_gym.score_tour`, a limited drone's ended at the station) are scored
@@ -171,6 +174,8 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         self.score: FleetScore | None = None
         self._views_obs = [view.reset()[0] for view in self.views]
         self._views_s = [0.0] * len(self.views)  # each view's mission time so far
+        self._waits_s = [0.0] * len(self.views)  # each drone's waits for a station slot
+        self._slots_free_s = [0.0] * self.fleet.station_slots  # when each slot is next free
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -214,7 +219,7 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         if not self.views:
             raise ValueError('time_s needs observation="physics"')
         d = self.possible_agents.index(agent)
-        return self.start_s[d] + self._views_s[d]
+        return self.start_s[d] + self._waits_s[d] + self._views_s[d]
 
     def _observations(self) -> dict[str, Any]:
         if self.views:
@@ -294,6 +299,13 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
             return  # the return is pointless there (nothing left, or nothing sprayed yet)
         self._views_obs[d], _, _, _, info = view.step(view.cell_to_action(cell))
         self._views_s[d] = float(info["mission_time_s"])
+        if pos == self._start_pos:  # a refill: the first slot free once it lands
+            turnaround = self.field.drone.turnaround_s
+            landed = self.time_s(self.possible_agents[d]) - turnaround
+            slot = int(np.argmin(self._slots_free_s))
+            begin = max(landed, self._slots_free_s[slot])
+            self._waits_s[d] += begin - landed
+            self._slots_free_s[slot] = begin + turnaround
         if pos != self._start_pos:
             for e, other in enumerate(self.views):
                 if e != d:

@@ -5,7 +5,8 @@ each drone what the single-drone env shows the policy it was trained in: its own
 liquid, battery and marginal times, with every drone's sprays covered. One policy (the shipped
 physics policy, or ``weights``) acts for each drone in turn (:func:`fleet_rollout`): the drone
 whose clock is earliest picks its next target or the return to the station, the others wait,
-so the drones share the field as they would in the air, in time order. The episode's tours
+so the drones share the field in time order (the clock counts the station's slot waits and
+turnarounds, not a plan's launch holds: :meth:`AgriSprayFleetEnv.time_s`). The episode's tours
 give each drone its targets in the policy's order.
 
 With the default ``polish`` each drone's order starts the turn-aware descent
