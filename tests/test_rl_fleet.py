@@ -192,6 +192,22 @@ def test_a_fleet_rollout_sprays_every_target_once_and_scores_as_the_scorer() -> 
 
 
 @needs_rl
+def test_a_fleet_rollout_past_its_deadline_flies_the_least_marginal_time() -> None:
+    from planners.rl import fleet as rl_fleet
+
+    field = _mission_field(6, seed=5)
+    planner = planners.make("rl-fleet", n_drones=2)
+    tours, info = rl_fleet.fleet_rollout(planner.rl.model, field, FleetSpec(2), deadline=0.0)
+    assert info["appended_after_deadline"] == info["steps"] > 0
+    sprayed = sorted(c for t in tours for c in t if c != field.start)
+    assert sprayed == sorted(c for c in field.targets.tolist() if c != field.start)
+    # the first step: drone 0 from the station to the target it reaches soonest
+    first = tours[0][1]
+    legs = [field.leg_distance_m(field.start, int(c)) for c in field.targets if c != field.start]
+    assert field.leg_distance_m(field.start, first) == pytest.approx(min(legs))
+
+
+@needs_rl
 @pytest.mark.parametrize("polish", ["local-search", None])
 def test_rl_fleet_plans_a_conflict_free_fleet_that_replays_in_the_fleet_env(
     polish: str | None,

@@ -16,12 +16,13 @@ its own heading, liquid, battery and marginal times, every drone's sprays covere
 keeps one single-drone env per drone, flies it with its drone's moves and shows it the others'
 sprays (:meth:`AgriSprayEnv.cover`), so one policy, its parameters shared, can fly every drone.
 Its mask offers the targets that single-drone env offers (what fits the tank and the battery)
-and ``home`` only where it offers the return; each step's ``infos[agent]["time_s"]`` is the
-drone's clock, when it is next ready to fly: its take-off time, its flight so far and, for each
-return, the wait for a station slot (``FleetSpec.station_slots``, taken in the order the drones
-land) and the turnaround (a plan's launch holds are not the env's to know). A return after
-which nothing is left to spray ends with a turnaround the scorer does not count: the clock only
-orders the drones. :meth:`AgriSprayFleetEnv.action_of_cell` maps a canvas cell to an action.
+and ``home`` only where it offers the return (an action it does not offer is invalid); each
+step's ``infos[agent]["time_s"]`` is the drone's clock, when it is next ready to fly: its
+take-off time, its flight so far and, for each return, the wait for a station slot
+(``FleetSpec.station_slots``, taken in the order the drones land) and the turnaround (a plan's
+launch holds are not the env's to know). A return after which nothing is left to spray ends
+with a turnaround the scorer does not count: the clock only orders the drones.
+:meth:`AgriSprayFleetEnv.action_of_cell` maps a canvas cell to an action.
 
 When every target is covered the episode ends for all; the drones' tours (each in the sortie
 convention of :func:`agri_gym.score_tour`, a limited drone's ended at the station) are scored
@@ -295,8 +296,6 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
             return
         view = self.views[d]
         cell = int(self.field.targets[pos])
-        if pos == self._start_pos and not view.action_masks()[view.cell_to_action(cell)]:
-            return  # the return is pointless there (nothing left, or nothing sprayed yet)
         self._views_obs[d], _, _, _, info = view.step(view.cell_to_action(cell))
         self._views_s[d] = float(info["mission_time_s"])
         if pos == self._start_pos:  # a refill: the first slot free once it lands

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 
@@ -129,8 +129,10 @@ def fleet_rollout(
             cells = cell_of_action[cand]
             if deadline is not None and time.perf_counter() > deadline:
                 targets = np.flatnonzero(cand != env.home)
-                marginal = view["observation"][5].ravel()[cells]
-                pick = int(targets[np.argmin(marginal[targets])]) if targets.size else 0
+                # the view's marginal seconds (the observation's channel is clipped at 1)
+                state = env.views[env.possible_agents.index(agent)].state
+                marginal = cast(np.ndarray, state.marginal_s)  # a physics view has them
+                pick = int(targets[np.argmin(marginal[cand[targets]])]) if targets.size else 0
                 appended += 1
             else:
                 logits = cell_logits(model, view["observation"]).ravel()[cells]
