@@ -95,7 +95,6 @@ def fleet_rollout(
     threads: int | None = None,
     rng: np.random.Generator | None = None,
     temperature: float = 1.0,
-    keep_away_m: float = 0.0,
 ) -> tuple[list[tuple[int, ...]], dict[str, Any]]:
     """One policy flies every drone in the fleet env, the earliest clock first (module docstring).
 
@@ -124,8 +123,6 @@ def fleet_rollout(
             agent = min(live, key=env.time_s)
             view = obs[agent]
             cand = np.flatnonzero(view["action_mask"][: env.wait])
-            if keep_away_m > 0:
-                cand = _away(field, env, agent, cand, keep_away_m)
             cells = cell_of_action[cand]
             if deadline is not None and time.perf_counter() > deadline:
                 targets = np.flatnonzero(cand != env.home)
@@ -374,23 +371,3 @@ def _descend(field: Field, piece: list[int], deadline: float) -> list[int]:
 def _better(a: FleetScore, b: FleetScore) -> bool:
     """``a`` beats ``b``: conflict-free first, then the smaller makespan."""
     return (bool(a.conflicts), a.makespan_s) < (bool(b.conflicts), b.makespan_s)
-
-
-def _away(
-    field: Field, env: AgriSprayFleetEnv, agent: str, cand: np.ndarray, radius_m: float
-) -> np.ndarray:
-    """The candidates farther than ``radius_m`` from every other airborne drone (all if none)."""
-    d = env.possible_agents.index(agent)
-    start = int(field.target_position[field.start])
-    others = [p for e, p in enumerate(env.at) if e != d and p != start]
-    targets = cand[cand != env.home]
-    if not others or not targets.size:
-        return cand
-    xy = np.asarray([field.centre_m(int(c)) for c in field.targets[targets]])
-    near = np.zeros(targets.size, dtype=bool)
-    for p in others:
-        ox, oy = field.centre_m(int(field.targets[p]))
-        near |= np.hypot(xy[:, 0] - ox, xy[:, 1] - oy) <= radius_m
-    if near.all():
-        return cand
-    return np.concatenate([targets[~near], cand[cand == env.home]])
