@@ -598,10 +598,9 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
             self._n_uncovered -= 1
             self._mask[self._layout.target_canvas[pos]] = False
             self._observer.covered(pos)
-        flight = self._flight
-        if flight is not None and flight.limited:
+        if self._flight is not None and self._flight.limited:
             if self._n_uncovered == 0 and self._current_pos != self._layout.start_position:
-                self._land_for_good(flight)
+                self._land_for_good(self._flight)
             self._update_sortie_mask()
         return self._observer.observe(self.state)
 
