@@ -216,7 +216,7 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
         return self.home if pos == self._start_pos else pos
 
     def time_s(self, agent: str) -> float:
-        """The drone's clock: its take-off time plus its mission so far (physics mode)."""
+        """The drone's clock, when it is next ready to fly (physics mode; module docstring)."""
         if not self.views:
             raise ValueError('time_s needs observation="physics"')
         d = self.possible_agents.index(agent)
