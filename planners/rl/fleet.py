@@ -55,7 +55,7 @@ from planners.fleet.split import check_drones
 from planners.missions.sweep import sector_field
 from planners.rl.planner import RLPlanner
 from planners.rl.policy import PHYSICS_WEIGHTS, model_observation, torch_threads, weights_label
-from planners.rl.rollout import PHYSICS_SHARE, SAMPLE_TEMPERATURE, cell_logits
+from planners.rl.rollout import PHYSICS_SHARE, SAMPLE_TEMPERATURE, cell_logits, pick_index
 from planners.search.turn_descent import TurnDescent
 
 __all__ = [
@@ -133,11 +133,7 @@ def fleet_rollout(
                 appended += 1
             else:
                 logits = cell_logits(model, view["observation"]).ravel()[cells]
-                if rng is None:
-                    pick = int(np.argmax(logits))
-                else:
-                    p = np.exp((logits - logits.max()) / temperature)
-                    pick = int(rng.choice(p.size, p=p / p.sum()))
+                pick = pick_index(logits, rng, temperature)
             actions = dict.fromkeys(env.agents, env.wait)
             actions[agent] = int(cand[pick])
             obs, _, _, _, _ = env.step(actions)

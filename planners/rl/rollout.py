@@ -29,6 +29,7 @@ __all__ = [
     "crop_rollout",
     "physics_rollout",
     "physics_rollout_estimate_s",
+    "pick_index",
     "rollout",
 ]
 
@@ -112,6 +113,14 @@ def cell_logits(model: Any, obs: np.ndarray) -> np.ndarray:
     return np.asarray(logits[0, 0].cpu().numpy(), dtype=np.float64)
 
 
+def pick_index(logits: np.ndarray, rng: np.random.Generator | None, temperature: float) -> int:
+    """The arg-max of ``logits`` (``rng`` None), else a draw of their softmax at ``temperature``."""
+    if rng is None:
+        return int(np.argmax(logits))
+    p = np.exp((logits - logits.max()) / temperature)
+    return int(rng.choice(p.size, p=p / p.sum()))
+
+
 def crop_rollout(
     model: Any,
     field: Field,
@@ -184,13 +193,7 @@ def crop_rollout(
             diag = size * w * math.sqrt(2.0) / speed
             obs[5, rr + (r0 - r + h), cc + (c0 - c + h)] = np.minimum(legs / diag, 1.0)
             logits = cell_logits(model, obs)[rr + (r0 - r + h), cc + (c0 - c + h)]
-            if rng is None:
-                pick = int(np.argmax(logits))
-            else:
-                z = (logits - logits.max()) / temperature
-                p = np.exp(z)
-                pick = int(rng.choice(p.size, p=p / p.sum()))
-            cur = int(cand[pick])
+            cur = int(cand[pick_index(logits, rng, temperature)])
             cr, ccol = divmod(cur, cols)
             uncovered[cr, ccol] = False
             covered[cr, ccol] = True
@@ -257,12 +260,7 @@ def physics_rollout(
                 appended += 1
             else:
                 logits = cell_logits(model, obs).ravel()[cand]
-                if rng is None:
-                    action = int(cand[int(np.argmax(logits))])
-                else:
-                    z = (logits - logits.max()) / temperature
-                    p = np.exp(z)
-                    action = int(cand[int(rng.choice(p.size, p=p / p.sum()))])
+                action = int(cand[pick_index(logits, rng, temperature)])
             obs, _, terminated, truncated, _ = env.step(action)
             steps += 1
             mask = env.action_masks()
