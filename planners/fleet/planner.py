@@ -55,6 +55,7 @@ __all__ = [
     "GIANT_SHARE",
     "FleetPlan",
     "FleetPlanner",
+    "beats",
     "check_fleet",
     "fleet_plan_from_order",
     "giant_order",
@@ -234,7 +235,7 @@ def fleet_plan_from_order(
         else:
             info.setdefault("moves", f"skipped: over {MOVES_MAX_TARGETS} targets")
         for plan in _staggered(field, tours, fleet, deadline, pieces, notes):
-            if best is None or _better(plan.score, best.score):
+            if best is None or beats(plan.score, best.score):
                 best = FleetPlan(plan.tours, plan.start_s, plan.score, info, plan.launches_s)
                 info["giant_reversed"] = bool(sense)
                 info["takeoff_order"] = plan.info["takeoff_order"]
@@ -279,13 +280,13 @@ def plan_from_pieces(
     plans = _staggered(field, tours, fleet, deadline, lists, notes, resplit=resplit)
     best = plans[0]
     for plan in plans[1:]:
-        if _better(plan.score, best.score):
+        if beats(plan.score, best.score):
             best = plan
     best.info["fallback"] = "; ".join(dict.fromkeys(notes))
     return best
 
 
-def _better(a: FleetScore, b: FleetScore) -> bool:
+def beats(a: FleetScore, b: FleetScore) -> bool:
     """``a`` beats ``b``: conflict-free first, then the smaller makespan."""
     return (bool(a.conflicts), a.makespan_s) < (bool(b.conflicts), b.makespan_s)
 

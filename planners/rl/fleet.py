@@ -40,11 +40,12 @@ import numpy as np
 from agri_gym.checks import check_seed, check_time_budget
 from agri_gym.env.fleet_env import AgriSprayFleetEnv
 from agri_gym.field import Field, check_field
-from agri_gym.fleet import FleetScore, FleetSpec
+from agri_gym.fleet import FleetSpec
 from planners.base import PlanResult, Stopwatch, check_polish, default_budget_s
 from planners.fleet.planner import (
     FleetPlan,
     FleetPlanner,
+    beats,
     check_fleet,
     fleet_plan_from_order,
     plan_from_pieces,
@@ -239,7 +240,7 @@ class SharedPolicyFleetPlanner:
                 runs.append(info)
                 for how, plan in plans.items():
                     info[f"{how}_makespan_s"] = float(plan.score.makespan_s)
-                    if best is None or _better(plan.score, best.score):
+                    if best is None or beats(plan.score, best.score):
                         best, best_run, best_how = plan, len(runs), how
                 need_s = time.perf_counter() - t0
         if best is None:
@@ -362,8 +363,3 @@ def _descend(field: Field, piece: list[int], deadline: float) -> list[int]:
     order = own.target_position[np.asarray([field.start, *piece], dtype=np.int64)]
     found = descent(order, deadline=deadline)
     return [int(c) for c in own.targets[found.order[1:]]]
-
-
-def _better(a: FleetScore, b: FleetScore) -> bool:
-    """``a`` beats ``b``: conflict-free first, then the smaller makespan."""
-    return (bool(a.conflicts), a.makespan_s) < (bool(b.conflicts), b.makespan_s)
