@@ -305,7 +305,7 @@ class AgriSprayFleetEnv(ParallelEnv):  # type: ignore[misc]
             begin = max(landed, self._slots_free_s[slot])
             self._waits_s[d] += begin - landed
             self._slots_free_s[slot] = begin + turnaround
-        if pos != self._start_pos:
+        else:
             for e, other in enumerate(self.views):
                 if e != d:
                     self._views_obs[e] = other.cover([cell])

@@ -82,12 +82,10 @@ class CanvasObserver:
 
     def moved(self, state: EnvState, prev: int, pos: int) -> None:
         """The UAV flew from target position ``prev`` to ``pos`` (now covered)."""
-        obs, tc = self._buf, state.layout.target_canvas
+        self.covered(pos)
+        obs, tc = self._buf, self._target_canvas
         obs[2, tc[prev]] = 0.0
-        obs[0, tc[pos]] = 0.0
-        obs[1, tc[pos]] = 1.0
         obs[2, tc[pos]] = 1.0
-        self._fresh = False
 
     def covered(self, pos: int) -> None:
         """Target position ``pos`` was sprayed by another drone (the UAV stays where it is)."""
