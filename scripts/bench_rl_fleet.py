@@ -86,27 +86,33 @@ def read_rows(path: Path | None) -> list[dict[str, Any]]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def summary(rows: list[dict[str, Any]]) -> list[str]:
-    """Per planner: the mean and worst makespan gap to the best other planner of each field."""
+def gaps_by_planner(rows: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """Per planner (in row order), its makespan gap (%) to the best other planner of each field.
+
+    An invalid or conflicting plan counts as infinitely long; rl-fleet's rows are never "other".
+    """
     by_field: dict[str, dict[str, float]] = {}
     for row in rows:
         value = row["makespan_s"] if row["valid"] and not row["conflicts"] else float("inf")
         by_field.setdefault(row["field"], {})[row["planner"]] = value
-    labels = list(dict.fromkeys(row["planner"] for row in rows))
-    lines = []
-    for label in labels:
-        gaps, ahead = [], 0
+    out: dict[str, list[float]] = {}
+    for label in dict.fromkeys(row["planner"] for row in rows):
+        gaps = out.setdefault(label, [])
         for values in by_field.values():
             rivals = [v for k, v in values.items() if k != label and not k.startswith("rl-fleet")]
             if label in values and rivals:
                 gaps.append(100.0 * (values[label] / min(rivals) - 1.0))
-                ahead += values[label] <= min(rivals)
-        if gaps:
-            lines.append(
-                f"{label:>16}: mean gap to the best other {np.mean(gaps):+.2f}%, worst "
-                f"{np.max(gaps):+.2f}%, best on {ahead} of {len(gaps)} fields"
-            )
-    return lines
+    return out
+
+
+def summary(rows: list[dict[str, Any]]) -> list[str]:
+    """Per planner: the mean and worst makespan gap to the best other planner of each field."""
+    return [
+        f"{label:>16}: mean gap to the best other {np.mean(gaps):+.2f}%, worst "
+        f"{np.max(gaps):+.2f}%, best on {sum(g <= 0 for g in gaps)} of {len(gaps)} fields"
+        for label, gaps in gaps_by_planner(rows).items()
+        if gaps
+    ]
 
 
 def gap_figure(rows: list[dict[str, Any]], path: Path) -> None:
@@ -116,18 +122,10 @@ def gap_figure(rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # only the figure needs it
 
-    by_field: dict[str, dict[str, float]] = {}
-    for row in rows:
-        value = row["makespan_s"] if row["valid"] and not row["conflicts"] else float("inf")
-        by_field.setdefault(row["field"], {})[row["planner"]] = value
-    labels = list(dict.fromkeys(row["planner"] for row in rows))
+    by_planner = gaps_by_planner(rows)
+    labels = list(by_planner)
     fig, ax = plt.subplots(figsize=(7.2, 4.0))
-    for x, label in enumerate(labels):
-        gaps = []
-        for values in by_field.values():
-            rivals = [v for k, v in values.items() if k != label and not k.startswith("rl-fleet")]
-            if label in values and rivals:
-                gaps.append(100.0 * (values[label] / min(rivals) - 1.0))
+    for x, (label, gaps) in enumerate(by_planner.items()):
         ax.scatter([x] * len(gaps), gaps, color="C0" if label.startswith("rl") else "C7", s=18)
         if gaps:
             ax.plot([x - 0.3, x + 0.3], [np.mean(gaps)] * 2, color="k", lw=1.5)
