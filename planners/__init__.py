@@ -55,7 +55,7 @@ from planners.reference import (
 from planners.reference.ortools_span import ORToolsSpanPlanner
 from planners.reference.pyvrp_fleet import PyVRPFleetPlanner
 from planners.rl import RLPlanner
-from planners.rl.fleet import SharedPolicyFleetPlanner
+from planners.rl.fleet import DEFAULT_ROUTE_FIRST_ABOVE, SharedPolicyFleetPlanner
 
 __all__ = [
     "FLEET_PLANNERS",
@@ -162,8 +162,11 @@ def make(
     With ``n_drones=K`` (or a ``fleet``) it plans one mission per drone
     (:class:`planners.fleet.FleetPlanner`: a giant tour, its min-max split, moves, a conflict-free
     stagger; for ``"qubo"`` on small fields :class:`planners.fleet.qubo_fleet.QuboFleetPlanner`,
-    the fleet QUBO); its result's ``tours`` holds one tour per drone and ``start_s`` their
-    take-off times. ``n_drones=1`` is the planner itself.
+    the fleet QUBO; for the default ``"rl"`` (no settings but ``threads``)
+    :class:`planners.rl.fleet.SharedPolicyFleetPlanner`, the physics policy flying every drone
+    up to :data:`planners.rl.fleet.DEFAULT_ROUTE_FIRST_ABOVE` targets); its result's ``tours``
+    holds one tour per drone and ``start_s`` their take-off times. ``n_drones=1`` is the planner
+    itself.
     """
     if fleet is not None and not isinstance(fleet, FleetSpec):
         raise TypeError(f"fleet must be a FleetSpec or None, got {type(fleet).__name__}")
@@ -177,6 +180,20 @@ def make(
     objective = check_objective(params.pop("objective", "time"))
     settings = {**fixed, **params}
     check_settings(name, REGISTRY[base], settings)
+    wants_fleet = n_drones is not None or fleet is not None
+    if base == "rl" and wants_fleet and objective == "time" and set(settings) <= {"threads"}:
+        spec = check_fleet(n_drones if n_drones is not None else fleet.n_drones, fleet)  # type: ignore[union-attr]
+        if spec.n_drones > 1:
+            # the default rl's fleet: the shared physics policy where it was measured ahead of
+            # the route-first plan (docs/rl.md), that plan on big fields and the canvas's fields
+            shared = SharedPolicyFleetPlanner(
+                spec.n_drones,
+                spec,
+                route_first_above=DEFAULT_ROUTE_FIRST_ABOVE,
+                route_first_canvas=True,
+                **settings,
+            )
+            return cast(Planner, shared)  # its name is a ClassVar, as the other fleet planners'
     # a planner that plans the objective itself (exact) gets it; the others are wrapped, and
     # those that plan their mission for it (``plans_objectives``: ga, qubo) get it too
     native = objective in getattr(REGISTRY[base], "native_objectives", ()) and objective != "time"

@@ -39,20 +39,27 @@ from bench_rl_physics import fields
 import planners
 from agri_gym.files import append_line, atomic_output
 from agri_gym.fleet import FleetSpec
-from planners.fleet import score_fleet_plan
+from planners.fleet import FleetPlanner, score_fleet_plan
 
-PLANNERS = ("rl-fleet", "rl-fleet-policy", "rl", "qubo", "fleet-mtsp", "fleet-pyvrp",
+PLANNERS = ("rl-fleet", "rl-fleet-policy", "rl-route-first", "qubo", "fleet-mtsp", "fleet-pyvrp",
             "fleet-ortools", "serpentine")  # fmt: skip
 #: Labels that name a planner's configuration rather than a registered name.
 VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
     "rl-fleet-policy": ("rl-fleet", {"polish": None}),
 }
+#: rl's route-first fleet plan (the "rl" rows before 2026-12-25's default, see run_one).
+ROUTE_FIRST = "rl-route-first"
 
 
 def run_one(fld: Any, label: str, k: int, budget: float) -> dict[str, Any]:
     """Plan ``fld`` with ``label`` for ``k`` drones, re-score it and report one row."""
     name, params = VARIANTS.get(label, (label, {}))
-    planner = planners.make(name, n_drones=k, **params)
+    if label == ROUTE_FIRST:
+        # rl's giant tour split for the fleet: what make("rl", n_drones=K) was before it flew
+        # the shared policy (and still is above its size)
+        planner: Any = FleetPlanner(planners.make("rl"), k, FleetSpec(k))
+    else:
+        planner = planners.make(name, n_drones=k, **params)
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a policy's physics warning: the row says the policy

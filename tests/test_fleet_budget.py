@@ -128,3 +128,38 @@ def test_the_stagger_with_time_records_no_fallback() -> None:
     out = stagger_plan(fld, tours, FleetSpec(3), deadline=time.perf_counter() + 30)
     assert out.fallback == "" and out.score.valid and not out.score.conflicts
     assert out.score == score_fleet(fld, list(tours), fleet=FleetSpec(3), start_s=out.start_s)
+
+
+class _Recording:
+    """A real planner (serpentine) that notes the budget each call was given."""
+
+    def __init__(self) -> None:
+        self.inner = planners.make("serpentine")
+        self.name = "serpentine"
+        self.limits: list[float] = []
+
+    def plan(self, field: Field, *, seed: int | None = None, time_limit_s: float | None = None):  # type: ignore[no-untyped-def]
+        assert time_limit_s is not None
+        self.limits.append(time_limit_s)
+        return self.inner.plan(field, seed=seed, time_limit_s=time_limit_s)
+
+
+@pytest.mark.parametrize("side", [20, 29])
+def test_the_giant_gets_more_of_the_budget_where_the_moves_are_skipped(side: int) -> None:
+    from planners.fleet import FleetPlanner
+    from planners.fleet.planner import (
+        GIANT_SHARE,
+        GIANT_SHARE_WITHOUT_MOVES,
+        MOVES_MAX_TARGETS,
+        stagger_reserve_s,
+    )
+    from planners.fleet.quick_split import split_estimate_s
+
+    fld = Field.rectangle(side, side).with_drone(DroneSpec(motion="stop-and-turn"))
+    recording = _Recording()
+    result = FleetPlanner(recording, 2, FleetSpec(2)).plan(fld, seed=0, time_limit_s=20.0)  # type: ignore[arg-type]
+    _rescored(fld, result, 2)
+    share = GIANT_SHARE if fld.n_targets <= MOVES_MAX_TARGETS else GIANT_SHARE_WITHOUT_MOVES
+    assert (share == GIANT_SHARE) == (side == 20)  # 400 targets: moves; 841: none
+    post = split_estimate_s(fld) + stagger_reserve_s(fld, 2)
+    assert recording.limits == [pytest.approx(min(share * 20.0, max(3.0, 20.0 - post)), rel=0.05)]

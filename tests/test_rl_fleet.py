@@ -261,3 +261,43 @@ def test_rl_fleet_refuses_a_policy_that_is_not_a_physics_policy() -> None:
         planners.make("rl-fleet", n_drones=2, weights=DEFAULT_WEIGHTS)
     with pytest.raises(ValueError, match="polish"):
         planners.make("rl-fleet", n_drones=2, polish="2opt")
+
+
+@needs_rl
+def test_the_default_rl_fleet_is_the_shared_policy_up_to_its_size() -> None:
+    from planners.fleet import FleetPlanner, score_fleet_plan
+    from planners.rl.fleet import DEFAULT_ROUTE_FIRST_ABOVE, SharedPolicyFleetPlanner
+
+    planner = planners.make("rl", n_drones=2)
+    assert isinstance(planner, SharedPolicyFleetPlanner)
+    assert planner.route_first_above == DEFAULT_ROUTE_FIRST_ABOVE and planner.route_first_canvas
+    field = _mission_field(6, seed=1)
+    result = planner.plan(field, seed=0, time_limit_s=3.0)
+    assert result.info["flown_as"] in ("pieces", "giant", "giant descended")
+    assert result.info["policy"]["shared_by"] == 2
+    # the canvas policy's fields (the paper's motion, no limits) fly rl's route-first plan
+    paper = Field.rectangle(5, 5)
+    result = planner.plan(paper, seed=0, time_limit_s=3.0)
+    assert result.info["fallback"].startswith("the paper's motion without a tank or battery")
+    assert result.info["policy"]["shared_by"] == 0
+    assert score_fleet_plan(paper, result, FleetSpec(2)).valid
+    # a planner's own settings keep the route-first plan of that configuration
+    assert isinstance(planners.make("rl", n_drones=2, polish=None), FleetPlanner)
+    assert isinstance(planners.make("rl-policy", n_drones=2), FleetPlanner)
+    assert isinstance(planners.make("rl", n_drones=2, objective="energy"), FleetPlanner)
+
+
+@needs_rl
+def test_rl_fleet_above_route_first_above_flies_the_route_first_plan() -> None:
+    from planners.fleet import score_fleet_plan
+
+    field = _mission_field(6, seed=4)
+    planner = planners.make("rl-fleet", n_drones=2, route_first_above=field.n_targets - 1)
+    result = planner.plan(field, seed=0, time_limit_s=3.0)
+    assert result.info["fallback"].startswith(f"{field.n_targets} targets, over")
+    assert score_fleet_plan(field, result, FleetSpec(2)).valid
+    same = planners.make("rl-fleet", n_drones=2, route_first_above=field.n_targets)
+    assert "flown_as" in same.plan(field, seed=0, time_limit_s=3.0).info
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="route_first_above"):
+            planners.make("rl-fleet", n_drones=2, route_first_above=bad)

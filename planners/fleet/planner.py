@@ -2,7 +2,8 @@
 
 :class:`FleetPlanner` wraps a single-drone planner (what :func:`planners.make` builds with
 ``n_drones=K``): the planner plans one open path over the whole field with the tank and the
-battery lifted (a giant tour; it gets :data:`GIANT_SHARE` of the budget), then
+battery lifted (a giant tour; it gets :data:`GIANT_SHARE` of the budget, or
+:data:`GIANT_SHARE_WITHOUT_MOVES` where step 2 is skipped), then
 :func:`fleet_plan_from_order` turns it into one mission per drone:
 
 1. :func:`~planners.fleet.split.minmax_split` cuts the order into ``K`` pieces and each piece into
@@ -53,6 +54,7 @@ from planners.fleet.split import FleetSplit, check_drones, minmax_split, piece_m
 
 __all__ = [
     "GIANT_SHARE",
+    "GIANT_SHARE_WITHOUT_MOVES",
     "FleetPlan",
     "FleetPlanner",
     "beats",
@@ -71,6 +73,11 @@ __all__ = [
 #: K = 2 1,376 -> 1,349 s at 0.6, and 5,600 / 2,003 / 1,373 s at 0.75 (the split, the moves
 #: and the reversed giant order starved).
 GIANT_SHARE = 0.6
+#: The giant's share where the moves are skipped (over :data:`MOVES_MAX_TARGETS` targets): the
+#: split and the stagger took 1.4-4.9 s of 30 after it, the rest idle. Against 0.6, side by side
+#: on 1,068-3,471 targets, qubo's makespan -0.7% on the mean of eleven pairs (-5.9% .. +3.9%),
+#: rl's route-first -0.2% on nine (-4.5% .. +10.4%): docs/fleet.md, "The giant's share".
+GIANT_SHARE_WITHOUT_MOVES = 0.85
 #: The least share of the budget the giant tour gets when the later steps need the rest.
 MIN_GIANT_SHARE = 0.15
 #: Share of what is left that the inter-route moves get (the stagger has the rest).
@@ -425,7 +432,9 @@ class FleetPlanner:
         deadline = watch.started + limit
         # the giant's share, less where the split and the stagger are expected to need more
         post = split_estimate_s(field) + stagger_reserve_s(field, self.n_drones)
-        giant_s = min(GIANT_SHARE * limit, max(MIN_GIANT_SHARE * limit, limit - post))
+        moves = field.n_targets <= MOVES_MAX_TARGETS and self.n_drones > 1
+        share = GIANT_SHARE if moves else GIANT_SHARE_WITHOUT_MOVES
+        giant_s = min(share * limit, max(MIN_GIANT_SHARE * limit, limit - post))
         giant = self.planner.plan(open_field(field), seed=seed, time_limit_s=giant_s)
         info: dict[str, Any] = {"giant": dict(giant.info), "n_drones": self.n_drones}
         with watch.solver():

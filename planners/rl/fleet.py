@@ -37,7 +37,7 @@ from typing import Any, ClassVar, cast
 
 import numpy as np
 
-from agri_gym.checks import check_seed, check_time_budget
+from agri_gym.checks import check_positive_int, check_seed, check_time_budget
 from agri_gym.env.fleet_env import AgriSprayFleetEnv
 from agri_gym.field import Field, check_field
 from agri_gym.fleet import FleetSpec
@@ -60,6 +60,7 @@ from planners.rl.rollout import PHYSICS_SHARE, SAMPLE_TEMPERATURE, cell_logits, 
 from planners.search.turn_descent import TurnDescent
 
 __all__ = [
+    "DEFAULT_ROUTE_FIRST_ABOVE",
     "FLEET_S_PER_STEP",
     "FLEET_S_PER_STEP_TARGET",
     "RESPLIT_SHARE",
@@ -80,6 +81,10 @@ def fleet_rollout_estimate_s(field: Field, n_drones: int) -> float:
     n = float(field.n_targets)
     return n * (FLEET_S_PER_STEP + FLEET_S_PER_STEP_TARGET * n_drones * n)
 
+
+#: Targets above which ``make("rl", n_drones=K)`` flies rl's route-first fleet plan, not the
+#: shared policy (docs/rl.md: rl-fleet ahead of it at 49 and ~300 targets, behind at ~2,000).
+DEFAULT_ROUTE_FIRST_ABOVE = 800
 
 #: The share of the budget each rollout's giant order gets to be split for the fleet (its
 #: moves stop by then): on two 20x20 fields a 2 s window (1.4 s used) was within 0.6% of an
@@ -161,6 +166,12 @@ class SharedPolicyFleetPlanner:
         polish: ``"local-search"`` (default): each drone's order descended by the turn-aware
             descent and re-split for the fleet (module docstring); ``None``: each drone's
             targets in the policy's order, only cut into sorties and launched conflict-free.
+        route_first_above: fields with more targets than this fly ``rl``'s route-first fleet
+            plan (``None``: none do). ``planners.make("rl", n_drones=K)`` sets
+            :data:`DEFAULT_ROUTE_FIRST_ABOVE`, where the route-first plan was measured ahead.
+        route_first_canvas: fly ``rl``'s route-first fleet plan on the fields the single-drone
+            ``rl`` plans with its canvas policy (the paper's motion with no tank or battery),
+            instead of the physics policy on a physics it was not trained for.
     """
 
     n_drones: int = 2
@@ -169,6 +180,8 @@ class SharedPolicyFleetPlanner:
     threads: int | None = 1
     strict_physics: bool = False
     polish: str | None = "local-search"
+    route_first_above: int | None = None
+    route_first_canvas: bool = False
     rl: RLPlanner = dc_field(init=False, repr=False)
     route_first_rl: RLPlanner = dc_field(init=False, repr=False)
     handles_limits: ClassVar[bool] = True
@@ -180,6 +193,8 @@ class SharedPolicyFleetPlanner:
         self.polish = check_polish(self.polish)
         if self.polish == "2opt":
             raise ValueError("polish must be None or 'local-search' for rl-fleet, got '2opt'")
+        if self.route_first_above is not None:
+            self.route_first_above = check_positive_int(self.route_first_above, "route_first_above")
         weights = PHYSICS_WEIGHTS if self.weights is None else self.weights
         # the policy, its metadata and its physics check are the single-drone planner's
         self.rl = RLPlanner(weights, device="cpu", threads=self.threads, polish=None,
@@ -203,6 +218,13 @@ class SharedPolicyFleetPlanner:
         fleet = check_fleet(self.n_drones, self.fleet)
         k = check_drones(field, fleet.n_drones)
         deadline = watch.started + limit
+        drone = field.drone
+        if self.route_first_canvas and drone.motion == "paper" and not drone.limited:
+            why = "the paper's motion without a tank or battery (rl's canvas policy plans it)"
+            return self._route_first(field, seed, limit, watch, why, None)
+        if self.route_first_above is not None and field.n_targets > self.route_first_above:
+            why = f"{field.n_targets} targets, over route_first_above={self.route_first_above}"
+            return self._route_first(field, seed, limit, watch, why, None)
         mismatch = self.rl.check_physics(field)
         # what the pieces' sorties, the reservation and the re-split are expected to need
         post_s = pieces_estimate_s(field) + split_estimate_s(field)
