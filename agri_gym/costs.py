@@ -340,7 +340,7 @@ class PathCostTerms:
             return self._computed_legs(a, b)
         slot = self.near.slot(a, b)
         flat = slot.ravel()
-        out = {name: table[np.maximum(flat, 0)] for name, table in self.near.shapes.items()}
+        out = self.near.gather(np.maximum(flat, 0))
         # a leg to or from "at rest" has no shape: the values the computed path gives it
         rest_end = np.flatnonzero(((a < 0) | (b < 0)).ravel())
         for name, value in out.items():
@@ -537,6 +537,20 @@ class PathCostTerms:
         return total
 
 
+#: The rows of :attr:`NearLegs.table`: a leg's flown distance, whether it is one straight run
+#: (1.0 / 0.0), its first and last headings, the lengths of its first and last runs, and the
+#: overhead of the runs between them.
+NEAR_ROWS: dict[str, int | slice] = {
+    "dist": 0,
+    "straight": 1,
+    "first_dir": slice(2, 4),
+    "last_dir": slice(4, 6),
+    "first_len": 6,
+    "last_len": 7,
+    "inner_s": 8,
+}
+
+
 @dataclass(frozen=True, eq=False)
 class NearLegs:
     """The shapes of the legs between targets at most ``radius`` cells apart on each axis.
@@ -548,14 +562,26 @@ class NearLegs:
 
     Attributes:
         radius: the largest offset kept on each axis (cells).
-        shapes: leg attribute name -> ``(n_targets * (2 radius + 1)^2, ...)`` array.
+        table: ``(9, n_targets * (2 radius + 1)^2)`` floats, one column per leg, its
+            attributes in the rows of :data:`NEAR_ROWS` (one gather a lookup, not one per
+            attribute).
         rows: the row of every target; cols: its column.
     """
 
     radius: int
-    shapes: dict[str, np.ndarray]
+    table: np.ndarray
     rows: np.ndarray
     cols: np.ndarray
+
+    def gather(self, index: np.ndarray) -> dict[str, np.ndarray]:
+        """The attributes of the legs at ``index`` (slots), as the computed legs give them."""
+        # one gather along the legs; every attribute comes out as contiguous rows (a heading's
+        # two components each a row), which the terms' array arithmetic reads fastest
+        picked = self.table[:, index]
+        out = {name: picked[row] for name, row in NEAR_ROWS.items()}
+        out["first_dir"], out["last_dir"] = out["first_dir"].T, out["last_dir"].T
+        out["straight"] = out["straight"] > 0.5
+        return out
 
     def slot(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Each leg's index into :attr:`shapes`, or -1 where the table does not hold it."""
@@ -580,7 +606,10 @@ def _near_legs(terms: PathCostTerms, radius: int) -> NearLegs:
     b = np.where(inside, fld.target_position[cell], -1)
     a = np.broadcast_to(np.arange(fld.n_targets)[:, None], b.shape)
     shapes = terms._computed_legs(a.ravel(), b.ravel())
-    return NearLegs(radius, shapes, rows, cols)
+    table = np.empty((9, a.size))
+    for name, row in NEAR_ROWS.items():
+        table[row] = shapes[name].T
+    return NearLegs(radius, table, rows, cols)
 
 
 def path_cost_terms(field: Field, *, near_radius: int = 0) -> PathCostTerms:

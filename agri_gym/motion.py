@@ -78,9 +78,12 @@ def same_heading(u: np.ndarray, w: np.ndarray) -> np.ndarray:
     The one test for "the run goes straight on" (the scorer's runs, the split's sorties and the
     planners' turn terms use it alike).
     """
-    cross = u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
-    dot = (u * w).sum(axis=-1)
-    return np.asarray(np.arctan2(np.abs(cross), dot) <= HEADING_TOL_RAD)
+    cross = np.abs(u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0])
+    dot = u[..., 0] * w[..., 0] + u[..., 1] * w[..., 1]
+    # arctan2(|cross|, dot) <= tol without the arctan (a local search asks millions of times):
+    # a positive dot and |cross| / dot <= tan(tol) = tol (to far below a double's precision
+    # at 1e-9), or two zero vectors (arctan2(0, 0) = 0)
+    return np.asarray(np.where(dot > 0, cross <= HEADING_TOL_RAD * dot, (cross == 0) & (dot == 0)))
 
 
 def is_detour(distance_m: float | np.ndarray, straight_m: float | np.ndarray) -> np.ndarray:

@@ -12,10 +12,12 @@ from agri_gym import DroneSpec, Field, score_tour
 from agri_gym.costs import path_cost_terms
 from agri_gym.generators import random_irregular_field
 from agri_gym.motion import (
+    HEADING_TOL_RAD,
     full_run_m,
     path_timing,
     rest_to_rest_time_s,
     run_overhead_s,
+    same_heading,
     speed_phases,
     stop_overhead_s,
     tour_polyline,
@@ -344,3 +346,31 @@ def test_cost_terms_paper_model_is_the_travel_time_matrix(ring_field):
     np.testing.assert_allclose(terms.pair_s(i, j), travel_time_matrix(ring_field), atol=1e-12)
     assert terms.stop_s == 0.0 and terms.exact
     assert not terms.turn_s(0, 1, 2).any()
+
+
+_COMPONENT = st.one_of(
+    st.just(0.0),
+    st.integers(-4, 4).map(lambda k: 5.0 * k),
+    st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False),
+)
+
+
+@given(
+    st.tuples(_COMPONENT, _COMPONENT),
+    st.tuples(_COMPONENT, _COMPONENT),
+    st.floats(-3e-9, 3e-9),
+    st.booleans(),
+)
+def test_same_heading_is_the_arctan2_test(u, w, tilt, rotate) -> None:
+    """The arctan2-free test agrees with its definition, near the tolerance too."""
+    a = np.array(u, dtype=float)
+    b = np.array(w, dtype=float)
+    if rotate:  # w: u turned by a few tolerances, the borderline cases
+        c, s = np.cos(tilt), np.sin(tilt)
+        b = np.array([a[0] * c - a[1] * s, a[0] * s + a[1] * c]) * 2.0
+    cross = a[0] * b[1] - a[1] * b[0]
+    dot = a[0] * b[0] + a[1] * b[1]
+    expected = bool(np.arctan2(abs(cross), dot) <= HEADING_TOL_RAD)
+    assert bool(same_heading(a, b)) == expected
+    both = same_heading(np.stack([a, b]), np.stack([b, a]))
+    assert both.tolist() == [expected, expected]
