@@ -584,7 +584,7 @@ class NearLegs:
         return out
 
     def slot(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Each leg's index into :attr:`shapes`, or -1 where the table does not hold it."""
+        """Each leg's column in :attr:`table`, or -1 where the table does not hold it."""
         span = 2 * self.radius + 1
         ok = (a >= 0) & (b >= 0)
         a0, b0 = np.where(ok, a, 0), np.where(ok, b, 0)

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from agri_gym import DroneSpec, Field, score_tour
@@ -361,15 +361,18 @@ _COMPONENT = st.one_of(
     st.floats(-3e-9, 3e-9),
     st.booleans(),
 )
+@example((0.0, 0.0), (-5.0, -5.0), 0.0, False)  # a zero vector: the products' signed zeros
+@example((-0.0, 0.0), (5.0, -5.0), 0.0, False)
 def test_same_heading_is_the_arctan2_test(u, w, tilt, rotate) -> None:
-    """The arctan2-free test agrees with its definition, near the tolerance too."""
+    """The arctan2-free test agrees with its definition (the arctan2 of the code before it,
+    its dot a numpy sum), near the tolerance too."""
     a = np.array(u, dtype=float)
     b = np.array(w, dtype=float)
     if rotate:  # w: u turned by a few tolerances, the borderline cases
         c, s = np.cos(tilt), np.sin(tilt)
         b = np.array([a[0] * c - a[1] * s, a[0] * s + a[1] * c]) * 2.0
     cross = a[0] * b[1] - a[1] * b[0]
-    dot = a[0] * b[0] + a[1] * b[1]
+    dot = (a * b).sum(axis=-1)
     expected = bool(np.arctan2(abs(cross), dot) <= HEADING_TOL_RAD)
     assert bool(same_heading(a, b)) == expected
     both = same_heading(np.stack([a, b]), np.stack([b, a]))

@@ -73,10 +73,11 @@ __all__ = [
 #: K = 2 1,376 -> 1,349 s at 0.6, and 5,600 / 2,003 / 1,373 s at 0.75 (the split, the moves
 #: and the reversed giant order starved).
 GIANT_SHARE = 0.6
-#: The giant's share where the moves are skipped (over :data:`MOVES_MAX_TARGETS` targets): the
-#: split and the stagger took 1.4-4.9 s of 30 after it, the rest idle. Against 0.6, side by side
-#: on 1,068-3,471 targets, qubo's makespan -0.7% on the mean of eleven pairs (-5.9% .. +3.9%),
-#: rl's route-first -0.2% on nine (-4.5% .. +10.4%): docs/fleet.md, "The giant's share".
+#: The giant's share where the moves are skipped (over :data:`MOVES_MAX_TARGETS` targets, or one
+#: drone): the split and the stagger took 1.4-4.9 s of 30 after it, the rest idle. Against 0.6,
+#: side by side on 1,068-3,471 targets, qubo's makespan -0.7% on the mean of eleven pairs
+#: (-5.9% .. +3.9%), rl's route-first -0.2% on nine (-4.5% .. +10.4%): docs/fleet.md, "The
+#: giant's share".
 GIANT_SHARE_WITHOUT_MOVES = 0.85
 #: The least share of the budget the giant tour gets when the later steps need the rest.
 MIN_GIANT_SHARE = 0.15
