@@ -83,7 +83,8 @@ def fleet_rollout_estimate_s(field: Field, n_drones: int) -> float:
 
 
 #: Targets above which ``make("rl", n_drones=K)`` flies rl's route-first fleet plan, not the
-#: shared policy (docs/rl.md: rl-fleet ahead of it at 49 and ~300 targets, behind at ~2,000).
+#: shared policy (docs/rl.md: rl-fleet ahead of it on 44-737-target fields, behind on
+#: 1,883-2,068).
 DEFAULT_ROUTE_FIRST_ABOVE = 800
 
 #: The share of the budget each rollout's giant order gets to be split for the fleet (its
