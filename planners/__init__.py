@@ -180,20 +180,21 @@ def make(
     objective = check_objective(params.pop("objective", "time"))
     settings = {**fixed, **params}
     check_settings(name, REGISTRY[base], settings)
-    wants_fleet = n_drones is not None or fleet is not None
-    if base == "rl" and wants_fleet and objective == "time" and set(settings) <= {"threads"}:
+    spec = None
+    if n_drones is not None or fleet is not None:
         spec = check_fleet(n_drones if n_drones is not None else fleet.n_drones, fleet)  # type: ignore[union-attr]
-        if spec.n_drones > 1:
-            # the default rl's fleet: the shared physics policy where it was measured ahead of
-            # the route-first plan (docs/rl.md), that plan on big fields and the canvas's fields
-            shared = SharedPolicyFleetPlanner(
-                spec.n_drones,
-                spec,
-                route_first_above=DEFAULT_ROUTE_FIRST_ABOVE,
-                route_first_canvas=True,
-                **settings,
-            )
-            return cast(Planner, shared)  # its name is a ClassVar, as the other fleet planners'
+    default_rl = base == "rl" and objective == "time" and set(settings) <= {"threads"}
+    if default_rl and spec is not None and spec.n_drones > 1:
+        # the default rl's fleet: the shared physics policy where it was measured ahead of the
+        # route-first plan (docs/rl.md), that plan on big fields and the canvas's fields
+        shared = SharedPolicyFleetPlanner(
+            spec.n_drones,
+            spec,
+            route_first_above=DEFAULT_ROUTE_FIRST_ABOVE,
+            route_first_canvas=True,
+            **settings,
+        )
+        return cast(Planner, shared)  # its name is a ClassVar, as the other fleet planners'
     # a planner that plans the objective itself (exact) gets it; the others are wrapped, and
     # those that plan their mission for it (``plans_objectives``: ga, qubo) get it too
     native = objective in getattr(REGISTRY[base], "native_objectives", ()) and objective != "time"
@@ -204,9 +205,8 @@ def make(
     planner: Planner = with_limits(inner)
     if objective == "energy" and not native:
         planner = EnergyObjective(planner)
-    if n_drones is None and fleet is None:
+    if spec is None:
         return planner
-    spec = check_fleet(n_drones if n_drones is not None else fleet.n_drones, fleet)  # type: ignore[union-attr]
     if spec.n_drones == 1 and fleet is None:
         return planner
     if isinstance(inner, QuboPlanner) and objective == "time":

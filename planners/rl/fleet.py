@@ -219,8 +219,7 @@ class SharedPolicyFleetPlanner:
         fleet = check_fleet(self.n_drones, self.fleet)
         k = check_drones(field, fleet.n_drones)
         deadline = watch.started + limit
-        drone = field.drone
-        if self.route_first_canvas and drone.motion == "paper" and not drone.limited:
+        if self.route_first_canvas and not self.route_first_rl.flies_physics_policy(field):
             why = "the paper's motion without a tank or battery (rl's canvas policy plans it)"
             return self._route_first(field, seed, limit, watch, why, None)
         if self.route_first_above is not None and field.n_targets > self.route_first_above:

@@ -140,10 +140,18 @@ class RLPlanner:
         # a physics policy plans its sorties itself (planners.make does not split its tours)
         self.handles_limits = self.observation == "physics" or self.physics_weights is not None
 
+    def flies_physics_policy(self, field: Field) -> bool:
+        """Whether ``field`` is planned by the shipped physics policy, not this planner's own.
+
+        Its own (the canvas policy by default) plans the paper's motion without a tank or
+        battery, and every field where no physics policy is shipped or ``weights`` were given.
+        """
+        drone = field.drone
+        return self.physics_weights is not None and (drone.motion != "paper" or drone.limited)
+
     def _policy_for(self, field: Field) -> tuple[Any, dict[str, Any], Path]:
         """The model, metadata and weights that plan ``field``."""
-        drone = field.drone
-        if self.physics_weights is None or (drone.motion == "paper" and not drone.limited):
+        if self.physics_weights is None or not self.flies_physics_policy(field):
             return self.model, self.metadata, self.weights
         if self._physics is None:
             meta_path = self.physics_weights.with_suffix(".json")
