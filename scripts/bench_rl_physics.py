@@ -68,6 +68,13 @@ def main() -> None:
         default=[],
         help="an RL policy alone, as rl-policy flies it (repeat)",
     )
+    parser.add_argument(
+        "--kick-share",
+        type=float,
+        action="append",
+        default=[],
+        help="run rl with this kick_share (repeat; default: rl's own)",
+    )
     parser.add_argument("--others", default=",".join(OTHERS), help="comma-separated planners")
     parser.add_argument("--out", default=None, help="append one JSON row per run here")
     args = parser.parse_args()
@@ -77,6 +84,12 @@ def main() -> None:
     runs: list[tuple[str, dict[str, object]]] = [
         (f"rl:{w}", {"weights": w}) for w in args.weights or [None]
     ]
+    if args.kick_share:
+        runs = [
+            (f"{label}:kick_share={share}", {**params, "kick_share": share})
+            for label, params in runs
+            for share in args.kick_share
+        ]
     runs += [(f"rl-policy:{w}", {"weights": w}) for w in args.alone_weights]
     runs += [(name, {}) for name in args.others.split(",") if name]
     # rl-policy (the policy alone) is an "other" by name but never a rival: it is rl too
@@ -112,6 +125,7 @@ def main() -> None:
                 "best": result.info.get("best"),
                 "rollouts": result.info.get("rollouts"),
                 "resplit": result.info.get("resplit"),
+                "kicks": result.info.get("kicks"),
                 "load_avg_1m": round(os.getloadavg()[0], 2),
             }
             print(json.dumps(row), flush=True)

@@ -78,15 +78,34 @@ def test_physics_policy_plans_its_own_sorties(physics_weights: Path) -> None:
         assert result.info["observation"] == "physics"
 
 
-def test_physics_policy_uses_the_budget(physics_weights: Path) -> None:
-    rl = RLPlanner(weights=physics_weights)
+@pytest.mark.parametrize("kick_share", [0.0, 0.5, 1.0])
+def test_physics_policy_uses_the_budget(physics_weights: Path, kick_share: float) -> None:
+    rl = RLPlanner(weights=physics_weights, kick_share=kick_share)
     field = _mission_field(8, seed=1)
-    once = score_tour(field, rl.plan(field).tour).mission_time_s
+    # no budget: the greedy rollout, its descent and split, nothing else
+    plain = rl.plan(field)
+    once = score_tour(field, plain.tour).mission_time_s
+    assert plain.info["rollouts"] == 1 and "kicks" not in plain.info
     result = rl.plan(field, seed=3, time_limit_s=3.0)
     score = score_tour(field, result.tour)
-    assert score.valid and result.info["rollouts"] >= 2
+    assert score.valid, score.problems
     assert score.mission_time_s <= once + 1e-9
     assert result.wall_time_s <= 3.0 * 1.1
+    # the sampled rollouts get what the kicks leave them
+    assert (result.info["rollouts"] >= 2) == (kick_share < 1.0)
+    if kick_share == 0.0:
+        assert "kicks" not in result.info
+    else:
+        kicks = result.info["kicks"]
+        assert kicks["kicks"] > 0 and 0 <= kicks["kept"] <= kicks["kicks"]
+    if kick_share == 1.0:  # the greedy rollout's plan, or its kicked order where faster
+        assert ("kicked" in result.info["best"]) == (score.mission_time_s < once - 1e-9)
+
+
+def test_bad_kick_shares_are_refused(physics_weights: Path) -> None:
+    for share in (-0.5, 1.01, True, "all"):
+        with pytest.raises(ValueError, match="kick_share"):
+            RLPlanner(weights=physics_weights, kick_share=share)  # type: ignore[arg-type]
 
 
 def test_the_default_descends_each_rollouts_order_splits_it_and_keeps_the_faster(

@@ -44,8 +44,7 @@ REWARDS = ("time", "energy")
 DENSE_LIMIT = 1024
 #: The most cells of a canvas, of a window (``K * K``) and of a summary (``S * S``): 1,000 x 1,000.
 #: The canvas observation takes about 170 bytes a canvas cell (the observation, its space's
-#: bounds, the static channels, the action tables): 170 MB at the limit. Checked before any
-#: array is made.
+#: bounds, the static channels, the action tables): 170 MB at the limit. Checked first.
 MAX_CANVAS_CELLS = 1_000_000
 
 FieldGenerator = Callable[[np.random.Generator], Field]
@@ -337,10 +336,10 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         self._n_uncovered = fld.n_targets - 1
         self._current_pos = start_pos
         self._row_at = -1  # the position of the leg row held (none yet)
+        self._positions = np.arange(fld.n_targets)
         self._tour = [fld.start]
         self._flight_time = 0.0
-        self._steps = 0
-        self._invalid = 0
+        self._steps = self._invalid = 0
         self._last_invalid = False
         self._heading = np.zeros(2, dtype=np.float32)
         self._heading_info = (0.0, 0.0)
@@ -362,17 +361,16 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         marginal: np.ndarray | None = None
         offered: np.ndarray | None = None
         if self.observation_mode == "physics":
-            layout = self._layout
-            every = np.arange(layout.targets.size)
-            legs = self._legs_from_here(every)
-            marginal = legs if flight is None else flight.marginal_s(self._current_pos, every, legs)
+            layout, shown = self._layout, self._shown()
+            legs = self._legs_from_here(shown)
+            marginal = np.full(self._n_targets, np.inf)
+            pos = self._current_pos
+            marginal[shown] = legs if flight is None else flight.marginal_s(pos, shown, legs)
             offered = read_only(self._mask)
             if flight is not None and self._mask[self._station_action]:
                 # the return: the flight home and the turnaround
-                marginal = np.array(marginal, dtype=float)
-                start = layout.start_position
-                marginal[start] += self.field.drone.turnaround_s
-            marginal = read_only(np.asarray(marginal))
+                marginal[layout.start_position] += self.field.drone.turnaround_s
+            marginal = read_only(marginal)
         return EnvState(
             self._layout,
             self._current_pos,
@@ -562,20 +560,23 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
         if self.observation_mode != "physics":
             return self._layout.leg_times_s(self._current_pos, positions)
         if self._row_at != self._current_pos:
-            self._row = self._layout.leg_times_s(self._current_pos, np.arange(self._n_targets))
+            shown, self._row = self._shown(), np.full(self._n_targets, np.nan)
+            self._row[shown] = self._layout.leg_times_s(self._current_pos, shown)
             self._row_at = self._current_pos
         return self._row[positions]
+
+    def _shown(self) -> np.ndarray:
+        # the targets left and the station: the view, the mask and a fleet ask for no other leg
+        return np.flatnonzero(self._uncovered | (self._positions == self._layout.start_position))
 
     def _set_heading(self, prev: int, pos: int) -> None:
         # The chord, not the last segment of an obstacle detour: that needs the leg's polyline
         # (field.leg_waypoints_m), a search over obstacle corners far too slow for every step.
         rows, cols = self._t_row, self._t_col
-        dx = cols[pos] - cols[prev]
-        dy = rows[pos] - rows[prev]
+        dx, dy = cols[pos] - cols[prev], rows[pos] - rows[prev]
         norm = math.hypot(dx, dy)
         heading = self._heading
-        heading[0] = dx / norm
-        heading[1] = dy / norm
+        heading[0], heading[1] = dx / norm, dy / norm
         # the info's floats, read back from the float32 array once per move, not per step
         hx, hy = heading.tolist()
         self._heading_info = (hx, hy)

@@ -212,9 +212,10 @@ class EnvState(NamedTuple):
         liquid_left: the share of the tank still free in this sortie (1.0 without a tank).
         battery_soc: the battery's state of charge in this sortie (1.0 without a battery).
         at_rest: whether the UAV is at rest (on the station, no straight run open).
-        marginal_s: for every target position, what flying there now would add to the scored
-            flight time (the physics observation's; ``None`` in the other modes); at the
-            start's position, while the return is offered, the flight home and the turnaround.
+        marginal_s: for every target still to spray, what flying there now would add to the
+            scored flight time (the physics observation's; ``None`` in the other modes); at the
+            start's position, while the return is offered, the flight home and the turnaround;
+            ``inf`` at the targets sprayed (the observation shows none of them).
         offered: the action mask (read-only; ``None`` in the modes that do not show it).
     """
 

@@ -19,6 +19,7 @@ import numpy as np
 from agri_gym.checks import check_seed, check_time_limit
 from agri_gym.costs import tour_time_s
 from agri_gym.field import Field
+from agri_gym.motion import out_and_back_times_s
 from agri_gym.tour import score_tour
 from planners.base import PlanResult, Stopwatch, check_polish
 from planners.missions.route_first import route_first_split_second
@@ -46,8 +47,16 @@ from planners.rl.rollout import (
     rollout,
 )
 from planners.search.turn_descent import TurnDescent
+from planners.search.turn_kicks import TurnKicks
 
-__all__ = ["RLPlanner"]
+__all__ = ["DEFAULT_KICK_SHARE", "RLPlanner"]
+
+#: The share of a physics plan's time after its greedy rollout and descent given to kicks.
+DEFAULT_KICK_SHARE = 0.5
+#: A slice of kicks lasts this many of the field's splits (each slice's path is split)...
+KICK_SLICE_SPLITS = 10
+#: ... and at least this many seconds.
+KICK_SLICE_S = 1.0
 
 
 class RLPlanner:
@@ -78,6 +87,11 @@ class RLPlanner:
             of their visiting order (:class:`planners.search.TurnDescent`), which the exact
             split cuts into sorties; kept where faster (``info["resplit"]``,
             ``info["descent_moves"]``).
+        kick_share: with a time limit and the default polish, the share of the time left after
+            a physics policy's greedy rollout and its descent that goes, at the end, to kicks
+            out of the best order's local optimum (:class:`planners.search.TurnKicks`, seeded
+            by ``seed``; ``info["kicks"]``); the sampled rollouts get the rest. 0 keeps only
+            the rollouts.
 
     A physics policy (trained on ``observation="physics"``, :func:`physics_rollout`) flies the
     field's motion model and sorties itself (``handles_limits``): its action set holds the
@@ -106,6 +120,7 @@ class RLPlanner:
         crop: int = CROP,
         strict_physics: bool = False,
         polish: str | None = "local-search",
+        kick_share: float = DEFAULT_KICK_SHARE,
     ) -> None:
         self.weights = weights_path(weights)
         self.device = check_device(device)
@@ -119,6 +134,10 @@ class RLPlanner:
             raise ValueError(f"strict_physics must be a bool, got {strict_physics!r}")
         self.strict_physics = strict_physics
         self.polish = check_polish(polish)
+        share = float(kick_share) if isinstance(kick_share, (int, float)) else -1.0
+        if isinstance(kick_share, bool) or not 0.0 <= share <= 1.0:
+            raise ValueError(f"kick_share must be a number in [0, 1], got {kick_share!r}")
+        self.kick_share = share
         if self.polish == "2opt":
             raise ValueError(
                 "polish must be None or 'local-search' for rl (2-opt and or-opt together), "
@@ -203,15 +222,17 @@ class RLPlanner:
         tour, extra = physics_rollout(model, field, deadline=deadline, threads=self.threads)
         t1 = time.perf_counter()
         descent = None if self.polish is None else TurnDescent.within(field, deadline)
-        best, best_s, resplit, moves = self._finish(field, tour, deadline, descent)
+        best, best_s, resplit, moves, order = self._finish(field, tour, deadline, descent)
         need = time.perf_counter() - t0
-        more = {"resplit": resplit, "descent_moves": moves}
+        more: dict[str, Any] = {"resplit": resplit, "descent_moves": moves}
         if deadline is None or extra["appended_after_deadline"] or not tour:
             return best, {**extra, "rollouts": 1, "best": "greedy", **more}
         label, rollouts = "greedy", 1
         rng = np.random.default_rng(seed)
+        # the kicks come last, on the best order so far: the rollouts stop where they begin
+        kicks_from = deadline - self.kick_share * max(deadline - time.perf_counter(), 0.0)
         # a sampled rollout and its descent take about what the greedy one and its descent did
-        while time.perf_counter() + max(1.2 * (t1 - t0), need) <= deadline:
+        while time.perf_counter() + max(1.2 * (t1 - t0), need) <= kicks_from:
             t0 = time.perf_counter()
             cand, info = physics_rollout(
                 model,
@@ -225,14 +246,62 @@ class RLPlanner:
             rollouts += 1
             if info["appended_after_deadline"] or not cand:
                 break
-            cand, value, again, moved = self._finish(field, cand, deadline, descent)
+            cand, value, again, moved, descended = self._finish(field, cand, deadline, descent)
             more["resplit"] += again
             more["descent_moves"] += moved
             need = time.perf_counter() - t0
             if value < best_s:
-                best, best_s = cand, value
+                best, best_s, order = cand, value, descended
                 label = f"sampled (T={SAMPLE_TEMPERATURE}), rollout {rollouts}"
+        if descent is not None and order is not None and self.kick_share > 0:
+            best, best_s, more["kicks"], won = self._kick(
+                field, descent, order, best, best_s, deadline, rng
+            )
+            label += ", kicked" if won else ""
         return best, {**extra, "rollouts": rollouts, "best": label, **more}
+
+    def _kick(
+        self,
+        field: Field,
+        descent: TurnDescent,
+        order: np.ndarray,
+        best: tuple[int, ...],
+        best_s: float,
+        deadline: float,
+        rng: np.random.Generator,
+    ) -> tuple[tuple[int, ...], float, dict[str, int], bool]:
+        """Kicks out of ``order``'s local optimum until ``deadline``, in slices.
+
+        The kicks judge a path by its flight time alone, and the sorties the split cuts can
+        make a shorter path a longer mission: each slice's path, where a kick made it
+        shorter, is cut and scored, and the best mission is kept. A slice lasts
+        :data:`KICK_SLICE_SPLITS` splits (at least :data:`KICK_SLICE_S`), so the splits take
+        about a tenth of the time. Returns the best tour, its mission time, the kicks' counts
+        and whether a kicked path's tour is the best.
+        """
+        kick = TurnKicks(descent)
+        limited = field.drone.limited
+        # a mission ends with the flight home, which the descent does not see
+        home_s = 0.5 * out_and_back_times_s(field, field.targets) if limited else None
+        split_s = split_time_s(field, "time") if limited else 0.0
+        slice_s = max(KICK_SLICE_SPLITS * split_s, KICK_SLICE_S)
+        until = deadline - split_s
+        tally, won = {"kicks": 0, "kept": 0, "scored": 0}, False
+        while time.perf_counter() < until:
+            kicked = kick(order, min(until, time.perf_counter() + slice_s), rng, home_s)
+            tally["kicks"] += kicked.kicks
+            tally["kept"] += kicked.kept
+            if kicked.kicks == 0:
+                break  # too near the deadline for another
+            if not kicked.kept:
+                continue
+            order = kicked.order
+            cand = self._cut(field, order, deadline)
+            tally["scored"] += 1
+            score = score_tour(field, cand) if cand else None
+            if score is not None and score.valid and score.mission_time_s < best_s:
+                best, best_s, won = cand, score.mission_time_s, True
+        return best, best_s, tally, won
 
     def _finish(
         self,
@@ -240,38 +309,52 @@ class RLPlanner:
         tour: tuple[int, ...],
         deadline: float | None,
         descent: TurnDescent | None,
-    ) -> tuple[tuple[int, ...], float, int, int]:
+    ) -> tuple[tuple[int, ...], float, int, int, np.ndarray | None]:
         """A rollout's tour or one from its visiting order, descended and split, the faster.
 
-        Returns the tour, its mission time, 1 where the order's tour won (else 0) and the moves
-        the descent applied. With ``polish=None`` the rollout stands; without a descent (no time
-        was left to build it) the order is only split.
+        Returns the tour, its mission time, 1 where the order's tour won (else 0), the moves
+        the descent applied and the descended order (target positions; ``None`` without a
+        descent). With ``polish=None`` the rollout stands; without a descent (no time was left
+        to build it) the order is only split.
         """
         own = score_tour(field, tour).mission_time_s if tour else float("inf")
         if self.polish is None or not tour:
-            return tour, own, 0, 0
+            return tour, own, 0, 0, None
         order = [field.start, *(int(c) for c in tour[1:] if c != field.start)]
         if len(order) != field.n_targets:
-            return tour, own, 0, 0
+            return tour, own, 0, 0, None
         split_s = split_time_s(field, "time") if field.drone.limited else 0.0
         until = None if deadline is None else deadline - split_s
-        moves = 0
+        moves, descended = 0, None
         if descent is not None and (until is None or time.perf_counter() < until):
             found = descent(field.target_position[np.asarray(order)], deadline=until)
-            order, moves = [int(c) for c in field.targets[found.order]], found.moves
-        if not field.drone.limited:
-            cand = tuple(order)
-        else:
-            if deadline is not None and time.perf_counter() + split_s > deadline:
-                return tour, own, 0, moves
-            try:
-                cand = split(field, order, deadline=deadline)
-            except ValueError:  # no split of this order fits the limits: the policy's own stands
-                return tour, own, 0, moves
+            descended, moves = found.order, found.moves
+        positions = field.target_position[np.asarray(order)] if descended is None else descended
+        cand = self._cut(field, positions, deadline)
+        if not cand:
+            return tour, own, 0, moves, descended
         score = score_tour(field, cand)
         if score.valid and score.mission_time_s < own:
-            return cand, score.mission_time_s, 1, moves
-        return tour, own, 0, moves
+            return cand, score.mission_time_s, 1, moves, descended
+        return tour, own, 0, moves, descended
+
+    @staticmethod
+    def _cut(field: Field, positions: np.ndarray, deadline: float | None) -> tuple[int, ...]:
+        """The tour of an order (target positions, the start first).
+
+        Cut into sorties by the exact split where the drone has limits; ``()`` where the split
+        would not end by the deadline or no split fits the limits.
+        """
+        order = [int(c) for c in field.targets[positions]]
+        if not field.drone.limited:
+            return tuple(order)
+        split_s = split_time_s(field, "time")
+        if deadline is not None and time.perf_counter() + split_s > deadline:
+            return ()
+        try:
+            return split(field, order, deadline=deadline)
+        except ValueError:  # no split of this order fits the limits
+            return ()
 
     def _plan_big(
         self,

@@ -21,7 +21,9 @@ and the path's new total is computed; a reversal's inner terms are taken as symm
 where a field's detours made a prediction wrong and the total did not fall, the round falls
 back to its best single move that the total confirms. The next round prices only the moves
 whose windows hold a target whose neighbours changed or one of an improving move left over:
-every other move prices as it did. The start stays first. Nothing here scores a tour: the
+every other move prices as it did (and is not even built: only the moves that start near such
+a target or join a target to one are). A descent from a kick of a local optimum (``since=``)
+prices so from its first round. The start stays first. Nothing here scores a tour: the
 caller ranks the result by the scorer's own objective.
 
 Measured by an ad-hoc script (docs/rl.md): on a 316-target 20x20 field under stop-and-turn,
@@ -77,6 +79,7 @@ class TurnDescentResult:
         seconds: its flight time as the sum of the motion terms.
         rounds: rounds run; moves: moves applied.
         stopped_by_deadline: whether the deadline ended it before a local optimum.
+        longest_round_s: the longest round's seconds (0.0 where none ran).
     """
 
     order: IntArray
@@ -84,6 +87,7 @@ class TurnDescentResult:
     rounds: int
     moves: int
     stopped_by_deadline: bool
+    longest_round_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,10 @@ class _Round:
     where: IntArray  # each target's path index
     sums: tuple[NDArray[np.float64], ...]  # prefix sums of the path's pair, turn, hop terms
     count: IntArray | None  # prefix counts of the touched path indices; None: all touched
+    # where only some are touched: the path indices whose moves may reach one (see
+    # :meth:`TurnDescent._reach`); every other move is left out before it is priced
+    near: NDArray[np.bool_] | None
+    linked: NDArray[np.bool_] | None
 
 
 @dataclass(frozen=True)
@@ -151,38 +159,57 @@ class TurnDescent:
         return cls(field)
 
     def __call__(
-        self, order: IntArray | list[int], deadline: float | None = None
+        self,
+        order: IntArray | list[int],
+        deadline: float | None = None,
+        *,
+        since: IntArray | None = None,
+        round_s: float | None = None,
     ) -> TurnDescentResult:
         """Descend ``order`` to a local optimum or to ``deadline``.
 
         Args:
             order: target positions, the start first.
             deadline: a ``time.perf_counter()`` instant; no round starts that would end past
-                it if it took as long as the longest round so far (the first:
-                :data:`FIRST_ROUND_S_PER_TARGET` per target, measured on policies' paths; a
+                it if it took as long as the longest round so far (the first: ``round_s``).
+                ``None``: none.
+            since: a path at a local optimum that ``order`` was made from by a few changes
+                (a kick, :class:`planners.search.TurnKicks`): the first round prices only the
+                moves whose windows hold a target whose neighbours differ, as later rounds do.
+                ``None``: the first round prices every move.
+            round_s: the first round's expected seconds; by default
+                :data:`FIRST_ROUND_S_PER_TARGET` per target (measured on policies' paths; a
                 first round over many long legs that bend round obstacles, a random order on
-                such a field, takes longer: each such leg's shape is computed once). ``None``:
-                none.
+                such a field, takes longer: each such leg's shape is computed once).
         """
         path = np.asarray(order, dtype=np.int64).copy()
+        before = None if since is None else np.asarray(since, dtype=np.int64)
         n = self.field.n_targets
-        if path.shape != (n,) or not np.array_equal(np.sort(path), np.arange(n)):
-            raise ValueError(f"order must be a permutation of the {n} target positions")
+        for name, value in (("order", path), ("since", before)):
+            if value is None:
+                continue
+            if value.shape != (n,) or not np.array_equal(np.sort(value), np.arange(n)):
+                raise ValueError(f"{name} must be a permutation of the {n} target positions")
         total = self.terms.total_s(path)
         rounds = moves = 0
         # rounds that price only the changed windows are quicker, and the next one may not be
-        longest_s = FIRST_ROUND_S_PER_TARGET * n
-        touched: NDArray[np.bool_] | None = None  # None: price every move
+        estimate_s = FIRST_ROUND_S_PER_TARGET * n if round_s is None else float(round_s)
+        longest_s = 0.0
+        touched = None if before is None else _changed(before, path)
         while True:
-            if deadline is not None and time.perf_counter() + longest_s > deadline:
-                return TurnDescentResult(path, total, rounds, moves, True)
+            need_s = estimate_s if rounds == 0 else longest_s
+            if deadline is not None and time.perf_counter() + need_s > deadline:
+                return TurnDescentResult(path, total, rounds, moves, True, longest_s)
             t0 = time.perf_counter()
             rounds += 1
-            step = self._round(path, total, touched)
-            took = time.perf_counter() - t0
-            longest_s = took if rounds == 1 else max(longest_s, took)
+            step = (
+                None
+                if touched is not None and not touched.any()
+                else self._round(path, total, touched)
+            )
+            longest_s = max(longest_s, time.perf_counter() - t0)
             if step is None:
-                return TurnDescentResult(path, total, rounds, moves, False)
+                return TurnDescentResult(path, total, rounds, moves, False, longest_s)
             new, total, applied, left = step
             # a move whose windows hold no target whose neighbours changed prices as it did:
             # the next round prices only the others, and the improving moves left over
@@ -241,9 +268,33 @@ class TurnDescent:
         sums = tuple(np.concatenate([[0.0], np.cumsum(x)]) for x in (pair, turn, hop))
         where = np.empty(n, dtype=np.int64)
         where[path] = np.arange(n)
-        view = _Round(padded, where, sums, count)
+        near, linked = (None, None) if count is None else self._reach(path, count)
+        view = _Round(padded, where, sums, count, near, linked)
         parts = [self._or_opt(view), self._two_opt(view)]
         return _Moves(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
+
+    def _reach(
+        self, path: IntArray, count: IntArray
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """Which path indices' moves may have a window on a touched index (``count``).
+
+        A move's window holds a touched index ``t`` only if its segment (or reversal) starts
+        within :data:`MERGED_WIDTH` of ``t``, or if its new leg reaches a target within
+        :data:`CONTEXT` of ``t``: then the target the leg leaves has such a neighbour. Returns
+        ``near`` (starts within reach) and ``linked`` (targets with such a neighbour), by path
+        index; a superset, so the touched filter then leaves the same moves as over them all.
+        """
+        n = path.size
+        at = np.arange(n)
+
+        def within(radius: int) -> NDArray[np.bool_]:
+            hi, lo = np.minimum(at + radius, n - 1), np.maximum(at - radius, 0)
+            return np.asarray(count[hi + 1] - count[lo] > 0)
+
+        close = np.zeros(n, dtype=bool)
+        close[path[within(CONTEXT)]] = True
+        linked: NDArray[np.bool_] = np.asarray(close[self.neighbours].any(axis=1))[path]
+        return within(MERGED_WIDTH) | linked, linked
 
     def _or_opt(self, view: _Round) -> _Moves:
         padded, where, sums, count = view.padded, view.where, view.sums, view.count
@@ -253,6 +304,8 @@ class TurnDescent:
         starts, lengths, after, flipped = [], [], [], []
         for seg_len in range(1, min(self.max_segment, n - 1) + 1):
             first = np.arange(1, n - seg_len + 1)
+            if view.near is not None and view.linked is not None:
+                first = first[view.near[first] | view.linked[first + seg_len - 1]]
             last = first + seg_len - 1
             # the new leg joins the segment's end to a neighbour c of it: c then the segment
             # (after c) or the segment then c (before c), the segment turned where needed
@@ -342,6 +395,11 @@ class TurnDescent:
         n = padded.size - 2
         path = padded[1:-1]
         i = np.arange(1, n)
+        if view.near is not None and view.linked is not None and count is not None:
+            # every reversal of the tail has a window on the path's last indices
+            tail = count[n] - count[max(n - CONTEXT, 0)] > 0
+            if not tail:
+                i = i[view.near[i] | view.linked[i - 1] | view.linked[i]]
         k = self.neighbours.shape[1]
         first = [np.repeat(i, k), np.repeat(i, k), i]
         last = [
