@@ -15,6 +15,7 @@ from agri_gym.env import AgriSprayEnv
 from agri_gym.generators import realistic_field
 from planners.missions.splitting import split
 from planners.rl import DEFAULT_WEIGHTS, RLPlanner, load_model, policy_class, warm_start
+from planners.rl.planner import KICKABLE
 from planners.rl.policy import PHYSICS_WEIGHTS
 from planners.search import TurnDescent
 
@@ -102,10 +103,25 @@ def test_physics_policy_uses_the_budget(physics_weights: Path, kick_share: float
         assert ("kicked" in result.info["best"]) == (score.mission_time_s < once - 1e-9)
 
 
+def test_where_nothing_can_be_kicked_the_rollouts_keep_the_whole_budget(
+    physics_weights: Path,
+) -> None:
+    small = _mission_field(8, seed=1)
+    tiny = Field.rectangle(3, 3, drone=DroneSpec(6.0, motion="stop-and-turn"))
+    assert tiny.n_targets < KICKABLE <= small.n_targets
+    # no order to kick (the policy alone), or too few targets to kick: all rollouts
+    for rl, field in ((RLPlanner(weights=physics_weights, kick_share=1.0, polish=None), small),
+                      (RLPlanner(weights=physics_weights, kick_share=1.0), tiny)):  # fmt: skip
+        result = rl.plan(field, seed=0, time_limit_s=1.0)
+        assert score_tour(field, result.tour).valid
+        assert result.info["rollouts"] >= 2 and "kicks" not in result.info
+
+
 def test_bad_kick_shares_are_refused(physics_weights: Path) -> None:
-    for share in (-0.5, 1.01, True, "all"):
+    for share in (-0.5, 1.01, True, "all", np.float64("nan")):
         with pytest.raises(ValueError, match="kick_share"):
             RLPlanner(weights=physics_weights, kick_share=share)  # type: ignore[arg-type]
+    assert RLPlanner(weights=physics_weights, kick_share=np.float32(0.25)).kick_share == 0.25
 
 
 def test_the_default_descends_each_rollouts_order_splits_it_and_keeps_the_faster(

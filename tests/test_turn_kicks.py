@@ -119,5 +119,7 @@ def test_bad_kick_settings_are_refused() -> None:
             TurnKicks(descent, stretch_share=share)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="Generator"):
         TurnKicks(descent)(np.arange(16), 1.0, 0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="permutation"):
+        TurnKicks(descent)(np.arange(15), 1.0, np.random.default_rng(0))
     with pytest.raises(ValueError, match="since"):
         descent(np.arange(16), since=np.arange(15))

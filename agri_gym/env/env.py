@@ -556,7 +556,7 @@ class AgriSprayEnv(gym.Env[Any, np.int64]):
                 self._mask[self._station_action] = True
 
     def _legs_from_here(self, positions: np.ndarray) -> np.ndarray:
-        """Leg times from the UAV to ``positions`` (physics: the row to all, once a position)."""
+        """Leg times from the UAV to ``positions`` (physics: the row once a position)."""
         if self.observation_mode != "physics":
             return self._layout.leg_times_s(self._current_pos, positions)
         if self._row_at != self._current_pos:

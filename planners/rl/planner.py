@@ -9,6 +9,7 @@ flown by crops of the policy's view (:mod:`planners.rl.rollout`).
 from __future__ import annotations
 
 import json
+import numbers
 import time
 import warnings
 from pathlib import Path
@@ -47,12 +48,14 @@ from planners.rl.rollout import (
     rollout,
 )
 from planners.search.turn_descent import TurnDescent
-from planners.search.turn_kicks import TurnKicks
+from planners.search.turn_kicks import FIRST_KICK_ROUND_S, SHORTEST_STRETCH, TurnKicks
 
 __all__ = ["DEFAULT_KICK_SHARE", "RLPlanner"]
 
 #: The share of a physics plan's time after its greedy rollout and descent given to kicks.
 DEFAULT_KICK_SHARE = 0.5
+#: The fewest targets a kick can change (:class:`planners.search.TurnKicks`).
+KICKABLE = SHORTEST_STRETCH + 3
 #: A slice of kicks lasts this many of the field's splits (each slice's path is split)...
 KICK_SLICE_SPLITS = 10
 #: ... and at least this many seconds.
@@ -90,14 +93,16 @@ class RLPlanner:
         kick_share: with a time limit and the default polish, the share of the time left after
             a physics policy's greedy rollout and its descent that goes, at the end, to kicks
             out of the best order's local optimum (:class:`planners.search.TurnKicks`, seeded
-            by ``seed``; ``info["kicks"]``); the sampled rollouts get the rest. 0 keeps only
-            the rollouts.
+            by ``seed``; ``info["kicks"]``); the sampled rollouts get the rest, and all of it
+            where nothing can be kicked (``polish=None``, fewer than :data:`KICKABLE`
+            targets). 0 keeps only the rollouts.
 
     A physics policy (trained on ``observation="physics"``, :func:`physics_rollout`) flies the
     field's motion model and sorties itself (``handles_limits``): its action set holds the
     return to the station. With a time limit it keeps rolling out (greedy first, then sampled
-    at :data:`SAMPLE_TEMPERATURE`) while another rollout and its descent fit, keeping the tour
-    with the least ``score_tour(...).mission_time_s``; ``info["policy"]`` says which policy
+    at :data:`SAMPLE_TEMPERATURE`) while another rollout and its descent fit in the share the
+    kicks leave (``kick_share``), then kicks the best order, keeping the tour with the least
+    ``score_tour(...).mission_time_s``; ``info["policy"]`` says which policy
     planned. The policy chooses where the descent starts: from the physics policy's rollouts
     it ends nearer the best other planner than from the canvas policy's (docs/rl.md).
 
@@ -134,7 +139,7 @@ class RLPlanner:
             raise ValueError(f"strict_physics must be a bool, got {strict_physics!r}")
         self.strict_physics = strict_physics
         self.polish = check_polish(polish)
-        share = float(kick_share) if isinstance(kick_share, (int, float)) else -1.0
+        share = float(kick_share) if isinstance(kick_share, numbers.Real) else -1.0
         if isinstance(kick_share, bool) or not 0.0 <= share <= 1.0:
             raise ValueError(f"kick_share must be a number in [0, 1], got {kick_share!r}")
         self.kick_share = share
@@ -230,7 +235,10 @@ class RLPlanner:
         label, rollouts = "greedy", 1
         rng = np.random.default_rng(seed)
         # the kicks come last, on the best order so far: the rollouts stop where they begin
-        kicks_from = deadline - self.kick_share * max(deadline - time.perf_counter(), 0.0)
+        # (where there is an order to kick and it is long enough, else the rollouts go on)
+        kicks = self.kick_share > 0 and order is not None and field.n_targets >= KICKABLE
+        share = self.kick_share if kicks else 0.0
+        kicks_from = deadline - share * max(deadline - time.perf_counter(), 0.0)
         # a sampled rollout and its descent take about what the greedy one and its descent did
         while time.perf_counter() + max(1.2 * (t1 - t0), need) <= kicks_from:
             t0 = time.perf_counter()
@@ -251,9 +259,10 @@ class RLPlanner:
             more["descent_moves"] += moved
             need = time.perf_counter() - t0
             if value < best_s:
-                best, best_s, order = cand, value, descended
+                best, best_s = cand, value
+                order = order if descended is None else descended
                 label = f"sampled (T={SAMPLE_TEMPERATURE}), rollout {rollouts}"
-        if descent is not None and order is not None and self.kick_share > 0:
+        if kicks and descent is not None and order is not None:
             best, best_s, more["kicks"], won = self._kick(
                 field, descent, order, best, best_s, deadline, rng
             )
@@ -291,7 +300,7 @@ class RLPlanner:
             kicked = kick(order, min(until, time.perf_counter() + slice_s), rng, home_s)
             tally["kicks"] += kicked.kicks
             tally["kept"] += kicked.kept
-            if kicked.kicks == 0:
+            if kicked.kicks == 0 and until - time.perf_counter() < 2 * FIRST_KICK_ROUND_S:
                 break  # too near the deadline for another
             if not kicked.kept:
                 continue

@@ -23,6 +23,7 @@ process, quiet machine): ten seconds of one kind or the other took 20x20 paths 2
 
 from __future__ import annotations
 
+import numbers
 import time
 from dataclasses import dataclass
 
@@ -31,7 +32,13 @@ from numpy.typing import NDArray
 
 from planners.search.turn_descent import IntArray, TurnDescent
 
-__all__ = ["LONGEST_STRETCH", "SHORTEST_STRETCH", "TurnKicks", "TurnKicksResult"]
+__all__ = [
+    "FIRST_KICK_ROUND_S",
+    "LONGEST_STRETCH",
+    "SHORTEST_STRETCH",
+    "TurnKicks",
+    "TurnKicksResult",
+]
 
 #: The shortest stretch a kick moves whole: one more than the descent's longest or-opt segment.
 SHORTEST_STRETCH = 8
@@ -82,7 +89,7 @@ class TurnKicks:
                 raise ValueError(f"{name} must be an int >= 2, got {value!r}")
         if longest < shortest:
             raise ValueError(f"longest ({longest}) must be at least shortest ({shortest})")
-        share = float(stretch_share) if isinstance(stretch_share, (int, float)) else -1.0
+        share = float(stretch_share) if isinstance(stretch_share, numbers.Real) else -1.0
         if isinstance(stretch_share, bool) or not 0.0 <= share <= 1.0:
             raise ValueError(f"stretch_share must be a number in [0, 1], got {stretch_share!r}")
         self.stretch_share = share
@@ -112,7 +119,9 @@ class TurnKicks:
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         path = np.asarray(order, dtype=np.int64).copy()
-        n = path.size
+        n = self.descent.field.n_targets
+        if path.shape != (n,) or not np.array_equal(np.sort(path), np.arange(n)):
+            raise ValueError(f"order must be a permutation of the {n} target positions")
         ends = np.zeros(n) if end_s is None else np.asarray(end_s, dtype=np.float64)
         if ends.shape != (n,) or not np.isfinite(ends).all():
             raise ValueError(f"end_s must hold {n} finite seconds, one per target position")
@@ -126,7 +135,9 @@ class TurnKicks:
             if kicked is None:
                 continue
             found = self.descent(kicked, deadline, since=path, round_s=round_s)
-            round_s = max(round_s, found.longest_round_s)
+            # the first estimate stands only until a kick's rounds have been timed
+            timed = found.longest_round_s > 0
+            round_s = max(round_s if kicks else 0.0, found.longest_round_s) if timed else round_s
             kicks += 1
             value = found.seconds + float(ends[found.order[-1]])
             if value < total - 1e-9:
