@@ -18,9 +18,8 @@ from typing import Any
 import numpy as np
 
 from agri_gym.checks import check_seed, check_time_limit
-from agri_gym.costs import tour_time_s
+from agri_gym.costs import out_and_back_times_s, tour_time_s
 from agri_gym.field import Field
-from agri_gym.motion import out_and_back_times_s
 from agri_gym.tour import score_tour
 from planners.base import PlanResult, Stopwatch, check_polish
 from planners.missions.route_first import route_first_split_second
