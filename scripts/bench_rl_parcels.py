@@ -18,8 +18,6 @@ time against the first share::
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import warnings
 from pathlib import Path
@@ -28,9 +26,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agri_gym import DroneSpec, score_tour
-from agri_gym.files import append_line
 from agri_gym.geo import read_field
 from agri_gym.public_data import find_dataset
+from planners.bench.io import emit_row, search_fields
 
 
 def main() -> int:
@@ -66,7 +64,7 @@ def main() -> int:
                 DroneSpec(6.0, motion="stop-and-turn", tank_l=tank, turnaround_s=90.0)
             )
         except ValueError as exc:  # a tank a third of the dose can be smaller than one target's
-            print(json.dumps({**base, "skipped": str(exc)}), flush=True)
+            emit_row({**base, "skipped": str(exc)}, args.out)
             continue
         for share in shares:
             with warnings.catch_warnings():
@@ -83,15 +81,9 @@ def main() -> int:
                 "mission_time_s": round(score.mission_time_s, 2) if score.valid else None,
                 "flight_time_s": round(score.flight_time_s, 2) if score.valid else None,
                 "sorties": score.sorties,
-                "plan_wall_s": round(result.wall_time_s, 2),
-                "best": result.info.get("best"),
-                "rollouts": result.info.get("rollouts"),
-                "kicks": result.info.get("kicks"),
-                "load_avg_1m": round(os.getloadavg()[0], 2),
+                **search_fields(result),
             }
-            print(json.dumps(row), flush=True)
-            if args.out:
-                append_line(args.out, json.dumps(row))
+            emit_row(row, args.out)
             if score.valid:
                 results.setdefault(name, {})[share] = score.mission_time_s
     first = shares[0]

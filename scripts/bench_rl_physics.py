@@ -17,8 +17,6 @@ never count as the "other" (``rl-policy`` is the policy alone)::
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 import warnings
@@ -30,8 +28,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agri_gym import DroneSpec, Field, score_tour
-from agri_gym.files import append_line
 from agri_gym.generators import realistic_field
+from planners.bench.io import emit_row, search_fields
 
 OTHERS = ("greedy", "serpentine-best", "lkh", "ga", "sa", "qubo")
 #: Labels that name a planner's configuration rather than a registered name.
@@ -121,16 +119,9 @@ def main() -> None:
                 "flight_time_s": round(flight, 2),
                 "sorties": score.sorties,
                 "wall_s": round(wall, 2),  # make() too: the first one loads the policy
-                "plan_wall_s": round(result.wall_time_s, 2),  # plan() alone: the contract's
-                "best": result.info.get("best"),
-                "rollouts": result.info.get("rollouts"),
-                "resplit": result.info.get("resplit"),
-                "kicks": result.info.get("kicks"),
-                "load_avg_1m": round(os.getloadavg()[0], 2),
+                **search_fields(result),  # plan_wall_s: plan() alone, the contract's
             }
-            print(json.dumps(row), flush=True)
-            if args.out:
-                append_line(args.out, json.dumps(row))
+            emit_row(row, args.out)
     for what, values_by_field in (("mission", table), ("flight", flights)):
         for label, _ in runs:
             gaps = []

@@ -28,11 +28,13 @@ __all__ = [
     "atomic_write_text",
     "check_writable",
     "csv_cell",
+    "emit_row",
     "git_revision",
     "json_safe",
     "latest_rows",
     "read_jsonl",
     "read_rows",
+    "search_fields",
     "versions",
 ]
 
@@ -143,6 +145,29 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
     if not path.exists():
         raise ValueError(f"no results file at {path}")
     return latest_rows(read_jsonl(path)[0])
+
+
+def search_fields(result: Any) -> dict[str, Any]:
+    """What a plan's result says of its own search, for a benchmark row.
+
+    Its ``wall_time_s`` (``plan_wall_s``, the contract's), the ``best``, ``rollouts``,
+    ``resplit`` and ``kicks`` of its ``info`` (``None`` where absent) and the machine's
+    one-minute load.
+    """
+    info = result.info
+    return {
+        "plan_wall_s": round(float(result.wall_time_s), 2),
+        **{key: info.get(key) for key in ("best", "rollouts", "resplit", "kicks")},
+        "load_avg_1m": round(os.getloadavg()[0], 2),
+    }
+
+
+def emit_row(row: Mapping[str, Any], out: str | Path | None) -> None:
+    """Print ``row`` as one JSON line and append it to ``out`` (a JSONL file) where given."""
+    line = json.dumps(row, default=str)
+    print(line, flush=True)
+    if out is not None:
+        append_line(out, line)
 
 
 class JsonlLog:
