@@ -47,14 +47,14 @@ from planners.rl.rollout import (
     rollout,
 )
 from planners.search.turn_descent import TurnDescent
-from planners.search.turn_kicks import FIRST_KICK_ROUND_S, SHORTEST_STRETCH, TurnKicks
+from planners.search.turn_kicks import FIRST_KICK_ROUND_S, TurnKicks, fewest_targets
 
 __all__ = ["DEFAULT_KICK_SHARE", "RLPlanner"]
 
 #: The share of a physics plan's time after its greedy rollout and descent given to kicks.
 DEFAULT_KICK_SHARE = 0.5
 #: The fewest targets a kick can change (:class:`planners.search.TurnKicks`).
-KICKABLE = SHORTEST_STRETCH + 3
+KICKABLE = fewest_targets()
 #: A slice of kicks lasts this many of the field's splits (each slice's path is split)...
 KICK_SLICE_SPLITS = 10
 #: ... and at least this many seconds.
@@ -334,10 +334,10 @@ class RLPlanner:
         split_s = split_time_s(field, "time") if field.drone.limited else 0.0
         until = None if deadline is None else deadline - split_s
         moves, descended = 0, None
+        positions = field.target_position[np.asarray(order)]
         if descent is not None and (until is None or time.perf_counter() < until):
-            found = descent(field.target_position[np.asarray(order)], deadline=until)
-            descended, moves = found.order, found.moves
-        positions = field.target_position[np.asarray(order)] if descended is None else descended
+            found = descent(positions, deadline=until)
+            descended, positions, moves = found.order, found.order, found.moves
         cand = self._cut(field, positions, deadline)
         if not cand:
             return tour, own, 0, moves, descended

@@ -399,7 +399,7 @@ class TurnDescent:
             # every reversal of the tail has a window on the path's last indices
             tail = count[n] - count[max(n - CONTEXT, 0)] > 0
             if not tail:
-                i = i[view.near[i] | view.linked[i - 1] | view.linked[i]]
+                i = i[view.near[i] | view.linked[i - 1]]  # near holds linked[i]
         k = self.neighbours.shape[1]
         first = [np.repeat(i, k), np.repeat(i, k), i]
         last = [

@@ -38,6 +38,7 @@ __all__ = [
     "SHORTEST_STRETCH",
     "TurnKicks",
     "TurnKicksResult",
+    "fewest_targets",
 ]
 
 #: The shortest stretch a kick moves whole: one more than the descent's longest or-opt segment.
@@ -47,6 +48,11 @@ LONGEST_STRETCH = 20
 #: Seconds expected of a round after the first kick, until one has been timed (measured here:
 #: 20-40 ms on a 2,068-target path; doubled for a busier machine).
 FIRST_KICK_ROUND_S = 0.08
+
+
+def fewest_targets(shortest: int = SHORTEST_STRETCH) -> int:
+    """The fewest targets a path needs for kicks whose stretches are ``shortest`` or longer."""
+    return shortest + 3
 
 
 @dataclass(frozen=True)
@@ -127,7 +133,7 @@ class TurnKicks:
             raise ValueError(f"end_s must hold {n} finite seconds, one per target position")
         total = self.descent.terms.total_s(path) + float(ends[path[-1]])
         kicks = kept = 0
-        if n < self.shortest + 3:
+        if n < fewest_targets(self.shortest):
             return TurnKicksResult(path, total, 0, 0)
         round_s = FIRST_KICK_ROUND_S
         while time.perf_counter() + round_s <= deadline:
