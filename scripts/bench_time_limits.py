@@ -19,6 +19,12 @@ killed when a case runs past ``10 X + 60 s`` (the row says so, the rest go on in
     python scripts/bench_time_limits.py --sizes --parcels all --parcel-limit 2
     python scripts/bench_time_limits.py --sizes --parcels nl-081,debb-092 --daemonic
 
+``--cold`` leaves the warm-up out: each name's first ``plan()`` in a fresh process is timed
+(what it loads on its first call included), on each size's field and on each parcel, as the
+one plan of ``agri-spray plan`` is:
+
+    python scripts/bench_time_limits.py --cold --sizes 20 --no-special
+
 ``--fleet K`` (K >= 2) times the fleet planners instead: ``planners.make(name, n_drones=K)``
 for every name above (a bench label's planner wrapped in :class:`planners.fleet.FleetPlanner`,
 as ``make`` wraps a registry name) plus the native ``fleet-mtsp``, ``fleet-ortools`` and
@@ -294,13 +300,23 @@ def _load() -> float:
 
 
 def _parcel_worker(
-    label: str, fields: list[tuple[str, Field]], limit: float, conn: Any, fleet: int = 0
+    label: str,
+    fields: list[tuple[str, Field]],
+    limit: float,
+    conn: Any,
+    fleet: int = 0,
+    warm: bool = True,
 ) -> None:
-    """In a process of its own: build ``label``'s planner, warm it, time it on each field."""
+    """In a process of its own: build ``label``'s planner, warm it, time it on each field.
+
+    Without ``warm`` the first field's plan is the process's first, as ``agri-spray plan``'s
+    one plan is: what the planner loads on its first call falls in that row (``cold``).
+    """
     planner = build(label, fleet) if fleet else bench.resolve_specs([label])[0].build()
-    for warm in (RING, RING.with_drone(DroneSpec(motion=PARCEL_MOTION))):
+    for ring in (RING, RING.with_drone(DroneSpec(motion=PARCEL_MOTION))) if warm else ():
         with contextlib.suppress(ValueError):
-            planner.plan(warm, seed=0, time_limit_s=min(limit, 0.5))
+            planner.plan(ring, seed=0, time_limit_s=min(limit, 0.5))
+    cold = not warm
     for name, fld in fields:
         field = fresh_field(fld)  # its geometry is built inside plan(), as in the CLI
         cpu0 = _cpu_s()
@@ -326,8 +342,10 @@ def _parcel_worker(
                 "fallback": str(info.get("fallback") or info.get("fallback_reason") or ""),
                 "in_child": info.get("in_child"),
                 "daemonic": multiprocessing.current_process().daemon,
+                "cold": cold,
             }
         )
+        cold = False
     conn.send(None)
 
 
@@ -337,10 +355,12 @@ def parcel_cases(
     limit: float,
     daemonic: bool,
     fleet: int = 0,
+    warm: bool = True,
 ) -> Iterator[dict[str, Any]]:
     """Each name on each parcel, one process per name (a new one after a killed case).
 
-    With ``fleet`` K each name's planner is made for K drones (:func:`build`).
+    With ``fleet`` K each name's planner is made for K drones (:func:`build`). Without
+    ``warm`` each process's first plan is timed cold (:func:`_parcel_worker`).
     """
     ctx = multiprocessing.get_context("spawn")
     for label in names:
@@ -348,7 +368,9 @@ def parcel_cases(
         while todo:
             recv, send = ctx.Pipe(duplex=False)
             proc = ctx.Process(
-                target=_parcel_worker, args=(label, todo, limit, send, fleet), daemon=daemonic
+                target=_parcel_worker,
+                args=(label, todo, limit, send, fleet, warm),
+                daemon=daemonic,
             )
             proc.start()
             send.close()
@@ -422,6 +444,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--parcel-limit", type=float, default=2.0, help="seconds (default 2)")
     ap.add_argument("--daemonic", action="store_true", help="parcel cases in daemonic processes")
     ap.add_argument(
+        "--cold",
+        action="store_true",
+        help="no warm-up: each process's first parcel is its first plan, as the CLI's is",
+    )
+    ap.add_argument(
         "--fleet",
         type=int,
         default=0,
@@ -435,7 +462,15 @@ def main(argv: list[str] | None = None) -> int:
     only = {s.strip() for s in args.only.split(",") if s.strip()} or None
     args.out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
-    gens: list[Iterator[dict[str, Any]]] = [planner_cases(args.sizes, only, args.fleet)]
+    gens: list[Iterator[dict[str, Any]]] = []
+    if args.cold:  # each name's first plan in a process of its own, on each size's field
+        names = [n for n in planners.available() if not only or n in only]
+        for size in args.sizes:
+            fields = [(f"irr-{size}x{size}", _field(size))]
+            limit = LIMITS.get(size, 5.0)
+            gens.append(parcel_cases(names, fields, limit, args.daemonic, args.fleet, warm=False))
+    else:
+        gens.append(planner_cases(args.sizes, only, args.fleet))
     if not args.no_special and not args.fleet:
         gens.append(special_cases(only))
     if args.parcels != "none":
@@ -449,7 +484,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{f', {args.fleet} drones' if args.fleet else ''}",
             flush=True,
         )
-        gens.append(parcel_cases(names, fields, args.parcel_limit, args.daemonic, args.fleet))
+        gens.append(
+            parcel_cases(
+                names, fields, args.parcel_limit, args.daemonic, args.fleet, warm=not args.cold
+            )
+        )
     print(f"{'case':58s} {'limit s':>8s} {'wall s':>8s} {'ratio':>6s}  ok")
     log = JsonlLog(args.out / "rows.jsonl")
     load_start = _load()

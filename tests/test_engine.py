@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import importlib.util
 import itertools
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 amplify = pytest.importorskip("amplify")
 
@@ -19,6 +23,7 @@ from planners.engine import (  # noqa: E402
     anneal,
     build_problem,
     engine_client,
+    first_distinct,
     warmup,
 )
 from planners.engine.client import problem_from_amplify  # noqa: E402
@@ -419,3 +424,37 @@ def test_sparse_row_pairs_match_the_dense_mask() -> None:
     got = sorted(zip(pa.tolist(), pb.tolist(), strict=True))
     ma, mb = np.nonzero(row_pair_mask(problem.indptr, problem.indices, var_row, n_rows))
     assert got == list(zip(ma.tolist(), mb.tolist(), strict=True))
+
+
+@given(rows=st.lists(st.lists(st.integers(0, 1), min_size=7, max_size=7), min_size=1, max_size=12))
+@settings(max_examples=60, deadline=None)
+def test_first_distinct_keeps_each_state_once_where_it_first_occurs(rows: list[list[int]]) -> None:
+    states = np.asarray(rows, dtype=np.int8)
+    _, first = np.unique(states, axis=0, return_index=True)
+    assert first_distinct(states) == sorted(first.tolist())
+
+
+def test_warmup_loads_every_kernel_a_path_qubo_plan_runs() -> None:
+    """Nothing compiles (or loads) inside a plan()'s budget after the planner is built.
+
+    In a fresh process, so that no earlier test's kernels hide a missing one: on a machine
+    without numba's cache a kernel first met inside ``plan()`` compiles there (a 1 s plan of a
+    path QUBO took 22 s when the one-replica descent's specialisation was not warmed).
+    """
+    code = (
+        "from numba.core.dispatcher import Dispatcher\n"
+        "import planners\n"
+        "from agri_gym import Field\n"
+        "from planners.engine import dense_kernels, field_kernels, moves_kernels\n"
+        "planner = planners.make('qubo', backend='local')\n"
+        "kernels = [getattr(m, n) for m in (dense_kernels, field_kernels, moves_kernels)\n"
+        "           for n in dir(m) if isinstance(getattr(m, n), Dispatcher)]\n"
+        "before = [len(k.signatures) for k in kernels]\n"
+        "for side in (4, 11):\n"
+        "    planner.plan(Field.rectangle(side, side), seed=0, time_limit_s=0.3)\n"
+        "print([k.__name__ for k, b in zip(kernels, before) if len(k.signatures) != b])\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600
+    )
+    assert done.stdout.strip() == "[]", done.stdout

@@ -30,7 +30,7 @@ from planners.engine.anneal import anneal
 from planners.engine.client import EngineClient, problem_from_amplify
 from planners.engine.cpu_driver import warmup
 from planners.engine.problem import PermBlock, QuboProblem, build_problem, energies
-from planners.engine.run import DEVICES, EngineResult, resolve_device
+from planners.engine.run import DEVICES, EngineResult, first_distinct, resolve_device
 
 __all__ = [
     "DEVICES",
@@ -42,6 +42,7 @@ __all__ = [
     "build_problem",
     "energies",
     "engine_client",
+    "first_distinct",
     "problem_from_amplify",
     "resolve_device",
     "warmup",

@@ -35,7 +35,7 @@ import numpy as np
 from agri_gym.checks import check_positive_int
 from planners.engine.anneal import anneal
 from planners.engine.problem import QuboProblem, build_problem
-from planners.engine.run import EngineResult, check_engine_params, finish
+from planners.engine.run import EngineResult, check_engine_params, finish, first_distinct
 
 __all__ = ["EngineClient", "EngineClientResult", "pool_reads", "problem_from_amplify", "read_seed"]
 
@@ -234,13 +234,12 @@ class EngineClient:
         result = self._search(problem, None)
         keep = result.states.shape[0] if p.max_solutions is None else p.max_solutions
         # Identical states found by several replicas are reported once.
-        _, first = np.unique(result.states[:keep], axis=0, return_index=True)
         sols = tuple(
             (
                 result.states[i, :n_vars].astype(np.float64).tolist(),
                 timedelta(seconds=float(result.found_s[i])),
             )
-            for i in sorted(first.tolist())
+            for i in first_distinct(result.states[:keep])
         )
         return EngineClientResult(
             engine=result,

@@ -55,21 +55,28 @@ def warmup(mode: str = "all") -> float:
 
 
 def _tiny_run(problem: QuboProblem) -> None:
-    """Two sweeps of two replicas: every kernel the problem's mode uses gets loaded."""
+    """Two sweeps of two replicas: every kernel the problem's mode uses gets loaded.
+
+    Once as a general problem and once as a sequence-like one: its calibration descends one
+    replica, whose one-element slices numba types as contiguous arrays, a specialisation of
+    its own (without it a path QUBO's first plan() compiled for 20 s inside its budget).
+    """
     packed = pack(problem)
-    settings = {
-        "time_limit_s": None,
-        "num_sweeps": 2,
-        "num_replicas": 2,
-        "num_temps": 2,
-        "seed": 0,
-        "device": "cpu",
-        "sweeps_per_round": max(1, 256 // packed.moves_per_sweep),
-        "move_mix": [0.1, 0.6],
-        "max_segment": packed.max_m,
-        "mode": "auto",
-    }
-    run_cpu(problem, packed, settings, None)
+    for sequence_like in (False, True):
+        settings = {
+            "time_limit_s": None,
+            "num_sweeps": 2,
+            "num_replicas": 2,
+            "num_temps": 2,
+            "seed": 0,
+            "device": "cpu",
+            "sweeps_per_round": max(1, 256 // packed.moves_per_sweep),
+            "move_mix": [0.1, 0.6],
+            "max_segment": packed.max_m,
+            "mode": "auto",
+            "sequence_like": sequence_like,
+        }
+        run_cpu(problem, packed, settings, None)
 
 
 #: Per-replica scalars (energy, random stream, best energy) one cache line apart: written on

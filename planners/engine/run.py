@@ -26,6 +26,7 @@ __all__ = [
     "check_engine_params",
     "deadline_loop",
     "finish",
+    "first_distinct",
     "found_times",
     "resolve_device",
     "work_done",
@@ -237,3 +238,16 @@ def deadline_loop(
         # The slowest recent round sets the pace, so one fast chunk does not overcommit.
         per_round = max((c1 - c0) / k, 0.5 * per_round, 1e-7)
     return done, chunk_end, chunk_rounds
+
+
+def first_distinct(states: NDArray[np.int8]) -> list[int]:
+    """The index of each distinct row of ``states`` where it first occurs, ascending.
+
+    Replicas often end in the same state. ``np.unique(axis=0)`` views each row as one structured
+    value of ``n`` fields, which costs ~0.05 s for 8 rows of 9,801 variables on a quiet machine
+    and over a second on a loaded one; hashing each row's bytes costs microseconds.
+    """
+    first: dict[bytes, int] = {}
+    for index, row in enumerate(np.ascontiguousarray(states)):
+        first.setdefault(row.tobytes(), index)
+    return sorted(first.values())

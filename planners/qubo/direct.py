@@ -14,10 +14,9 @@ import time
 from datetime import timedelta
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from agri_gym.field import Field
 from planners.base import PlanResult, Stopwatch
+from planners.engine import first_distinct
 from planners.qubo.formulation import QuboFormulation, build_formulation, select_tour
 
 if TYPE_CHECKING:
@@ -154,8 +153,7 @@ def _solve_on_engine(
     res = client.solve_problem(problem)
     call_s = time.perf_counter() - t1
     m = form.size
-    _, first = np.unique(res.states, axis=0, return_index=True)
-    keep = sorted(first.tolist())
+    keep = first_distinct(res.states)
     assignments = [res.states[i, : m * m].reshape(m, m) for i in keep]
     objectives = [float(res.energies[i]) for i in keep]
     found = [float(res.found_s[i]) for i in keep]

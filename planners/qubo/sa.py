@@ -41,6 +41,7 @@ taken, whichever is faster (``info["repaired"]``, ``info["fallback"]``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -369,6 +370,10 @@ class SAPlanner:
         self.decompose = check_mapping(decompose, "decompose")
         self.polish = check_polish(polish)
         make_settings(self.decompose)  # fail at construction on a bad setting
+        # The sampler's first import (0.3 s quiet, seconds loaded) falls here, not in a budget;
+        # without the qubo extra, plan() raises where it needs the sampler.
+        with contextlib.suppress(ImportError):
+            import dwave.samplers  # noqa: F401
 
     def _sub_solver(self) -> Any:
         """Dwave SA for batched sub-QUBOs: ``num_reads`` per call, capped at 8."""
@@ -377,9 +382,6 @@ class SAPlanner:
     def _plan_decomposed(self, field: Field, seed: int | None, limit: float | None) -> PlanResult:
         watch = Stopwatch()
         budget = limit if limit is not None else default_budget_s(field.n_targets)
-        # Importing the sampler takes ~1.5 s the first time in a process: before the split.
-        import dwave.samplers  # noqa: F401
-
         # Smaller sub-QUBOs than the engine's (3x3 tiles, windows of 8): single-flip SA on a
         # penalty QUBO rarely returns a feasible permutation of 20+ items in the time a batch
         # gets (measured at 20x20: most 5x5 tiles came back infeasible).
@@ -423,8 +425,6 @@ class SAPlanner:
         budget = check_time_limit(time_limit_s, self.time_limit_s) or default_budget_s(
             field.n_targets
         )
-        import dwave.samplers  # noqa: F401  (its first import, ~1.5 s, before the split)
-
         settings = make_settings({**SA_DECOMPOSE, **self.decompose})
         loops = DecompositionLoops(self._sub_solver(), settings, 0 if seed is None else seed)
         return plan_mission_by_sweep(
@@ -519,8 +519,6 @@ class SAPlanner:
         seed = check_seed(seed) if seed is not None else self.seed
         limit = check_time_limit(time_limit_s, self.time_limit_s)
         budget = limit if limit is not None else default_budget_s(field.n_targets)
-        import dwave.samplers  # noqa: F401  (its first import, ~1.5 s, before the split)
-
         solver = self._sub_solver()
         return plan_swath_tour(
             field,

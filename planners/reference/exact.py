@@ -41,6 +41,7 @@ true optimum), or a tour that meets the MST bound.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import time
@@ -156,6 +157,10 @@ class ExactPlanner:
             "cp_sat_max_targets",
             check_int(self.cp_sat_max_targets, "cp_sat_max_targets", 1),
         )
+        # CP-SAT's first import (0.4 s with pandas; seconds loaded) falls here, not in a
+        # budget; without ortools, plan() raises where it needs CP-SAT.
+        with contextlib.suppress(ImportError):
+            import ortools.sat.python.cp_model  # noqa: F401
         share = self.hint_share
         if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 < share < 1:
             raise ValueError(f"hint_share must be a number in (0, 1), got {share!r}")
