@@ -80,6 +80,7 @@ def warm_geometry() -> float:
     fresh.leg_distances_m(targets[:3], targets[-3:])  # the pairwise walks
     fresh.leg_distance_m(int(targets[0]), int(targets[-1]))  # the one-leg walk
     fresh.nearest_targets(3)
+    fresh.leg_waypoints_m(0, 4)  # the detour's corners: the wall at (0, 3) lies between
     return time.perf_counter() - t0
 
 
