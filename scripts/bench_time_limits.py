@@ -20,8 +20,9 @@ killed when a case runs past ``10 X + 60 s`` (the row says so, the rest go on in
     python scripts/bench_time_limits.py --sizes --parcels nl-081,debb-092 --daemonic
 
 ``--cold`` leaves the warm-up out: each name's first ``plan()`` in a fresh process is timed
-(what it loads on its first call included), on each size's field and on each parcel, as the
-one plan of ``agri-spray plan`` is:
+(what it loads on its first call included, and the field's geometry, built inside ``plan()``),
+on each size's field and on each parcel, as the one plan of ``agri-spray plan`` is; the special
+cases still warm up:
 
     python scripts/bench_time_limits.py --cold --sizes 20 --no-special
 
@@ -324,7 +325,9 @@ def _parcel_worker(
         try:
             result = planner.plan(field, seed=0, time_limit_s=limit)
         except ValueError as exc:
-            conn.send({"parcel": name, "wall_s": time.perf_counter() - t0, "refused": str(exc)})
+            wall = time.perf_counter() - t0
+            conn.send({"parcel": name, "wall_s": wall, "refused": str(exc), "cold": cold})
+            cold = False
             continue
         wall = time.perf_counter() - t0
         cpu = _cpu_s() - cpu0
@@ -464,7 +467,8 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict[str, Any]] = []
     gens: list[Iterator[dict[str, Any]]] = []
     if args.cold:  # each name's first plan in a process of its own, on each size's field
-        names = [n for n in planners.available() if not only or n in only]
+        every = list(planners.available())
+        names = [n for n in (fleet_names(every) if args.fleet else every) if not only or n in only]
         for size in args.sizes:
             fields = [(f"irr-{size}x{size}", _field(size))]
             limit = LIMITS.get(size, 5.0)

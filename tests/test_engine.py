@@ -10,8 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 amplify = pytest.importorskip("amplify")
 
@@ -23,7 +21,6 @@ from planners.engine import (  # noqa: E402
     anneal,
     build_problem,
     engine_client,
-    first_distinct,
     warmup,
 )
 from planners.engine.client import problem_from_amplify  # noqa: E402
@@ -424,14 +421,6 @@ def test_sparse_row_pairs_match_the_dense_mask() -> None:
     got = sorted(zip(pa.tolist(), pb.tolist(), strict=True))
     ma, mb = np.nonzero(row_pair_mask(problem.indptr, problem.indices, var_row, n_rows))
     assert got == list(zip(ma.tolist(), mb.tolist(), strict=True))
-
-
-@given(rows=st.lists(st.lists(st.integers(0, 1), min_size=7, max_size=7), min_size=1, max_size=12))
-@settings(max_examples=60, deadline=None)
-def test_first_distinct_keeps_each_state_once_where_it_first_occurs(rows: list[list[int]]) -> None:
-    states = np.asarray(rows, dtype=np.int8)
-    _, first = np.unique(states, axis=0, return_index=True)
-    assert first_distinct(states) == sorted(first.tolist())
 
 
 def test_warmup_loads_every_kernel_a_path_qubo_plan_runs() -> None:

@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import shared_data
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agri_gym.public_data import find_dataset
 from planners.bench.qubo_instances import (
@@ -35,7 +37,7 @@ from planners.bench.qubo_instances import (
 )
 from planners.bench.qubo_suite import run_engine, run_qubo_suite
 from planners.cli import main
-from planners.engine import warmup
+from planners.engine import first_distinct, warmup
 from planners.engine.tempering import GENERAL_MAX_RATIO, ladder_from_deltas
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -316,3 +318,11 @@ def test_general_ladder_is_capped_and_path_ladders_are_not() -> None:
     assert capped[0] == free[0]  # the hot end never moves
     given = ladder_from_deltas(deltas, 4, (0.1, 100.0), GENERAL_MAX_RATIO)
     assert given[0] == pytest.approx(0.1) and given[-1] == pytest.approx(100.0)
+
+
+@given(rows=st.lists(st.lists(st.integers(0, 1), min_size=7, max_size=7), min_size=1, max_size=12))
+@settings(max_examples=60, deadline=None)
+def test_first_distinct_keeps_each_state_once_where_it_first_occurs(rows: list[list[int]]) -> None:
+    states = np.asarray(rows, dtype=np.int8)
+    _, first = np.unique(states, axis=0, return_index=True)
+    assert first_distinct(states) == sorted(first.tolist())
