@@ -51,7 +51,7 @@ __all__ = [
     "travel_time_matrix",
 ]
 
-__version__ = "0.3.8"
+__version__ = "0.3.9"
 
 ENV_IDS = ("AgriSpray-v0", "AgriSprayRandom-v0")
 
