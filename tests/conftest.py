@@ -5,8 +5,11 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import itertools
+import json
 import os
 import signal
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -137,3 +140,34 @@ def sigint_as_from_a_terminal() -> None:
     tests would then see the run finish instead of stop.
     """
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def kernels_loaded_by(modules: tuple[str, ...], setup: str, run: str) -> list[str]:
+    """The numba kernels of ``modules`` that ``run`` loads after ``setup``, in a fresh process.
+
+    A fresh process, so that no earlier test's kernels hide a missing one: a kernel first met
+    inside ``plan()`` loads there, or compiles there on a machine without numba's cache.
+
+    Args:
+        modules: the dotted names of the kernel modules to watch.
+        setup: code that builds what ``run`` uses (kernels may load here).
+        run: code whose kernel loads are reported.
+    """
+    code = "\n".join(
+        [
+            "import importlib, json",
+            "from numba.core.dispatcher import Dispatcher",
+            setup,
+            f"mods = [importlib.import_module(m) for m in {list(modules)!r}]",
+            "kernels = [getattr(m, n) for m in mods for n in dir(m)",
+            "           if isinstance(getattr(m, n), Dispatcher)]",
+            "before = [len(k.signatures) for k in kernels]",
+            run,
+            "print(json.dumps([k.__name__ for k, b in zip(kernels, before)",
+            "                  if len(k.signatures) != b]))",
+        ]
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600
+    )
+    return list(json.loads(done.stdout.strip().splitlines()[-1]))

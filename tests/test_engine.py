@@ -14,7 +14,7 @@ import pytest
 amplify = pytest.importorskip("amplify")
 
 
-from conftest import shared_data  # noqa: E402
+from conftest import kernels_loaded_by, shared_data  # noqa: E402
 
 from agri_gym import Field, score_tour, travel_time_matrix  # noqa: E402
 from planners.engine import (  # noqa: E402
@@ -272,8 +272,6 @@ def test_work_bounded_result_independent_of_thread_count() -> None:
         "print(hashlib.sha1(r.states.tobytes() + r.energies.tobytes()).hexdigest())\n"
     )
     import os
-    import subprocess
-    import sys
 
     outs = []
     for threads in ("1", "2"):
@@ -430,20 +428,11 @@ def test_warmup_loads_every_kernel_a_path_qubo_plan_runs() -> None:
     without numba's cache a kernel first met inside ``plan()`` compiles there (a 1 s plan of a
     path QUBO took 22 s when the one-replica descent's specialisation was not warmed).
     """
-    code = (
-        "from numba.core.dispatcher import Dispatcher\n"
-        "import planners\n"
-        "from agri_gym import Field\n"
-        "from planners.engine import dense_kernels, field_kernels, moves_kernels\n"
-        "planner = planners.make('qubo', backend='local')\n"
-        "kernels = [getattr(m, n) for m in (dense_kernels, field_kernels, moves_kernels)\n"
-        "           for n in dir(m) if isinstance(getattr(m, n), Dispatcher)]\n"
-        "before = [len(k.signatures) for k in kernels]\n"
+    loaded = kernels_loaded_by(
+        tuple(f"planners.engine.{m}_kernels" for m in ("dense", "field", "moves")),
+        "import planners\nfrom agri_gym import Field\n"
+        "planner = planners.make('qubo', backend='local')",
         "for side in (4, 11):\n"
-        "    planner.plan(Field.rectangle(side, side), seed=0, time_limit_s=0.3)\n"
-        "print([k.__name__ for k, b in zip(kernels, before) if len(k.signatures) != b])\n"
+        "    planner.plan(Field.rectangle(side, side), seed=0, time_limit_s=0.3)",
     )
-    done = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600
-    )
-    assert done.stdout.strip() == "[]", done.stdout
+    assert loaded == []

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import kernels_loaded_by
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -509,25 +510,14 @@ def test_make_loads_the_distance_kernels_before_any_plan() -> None:
 
 
 def test_make_loads_every_geometry_kernel_a_field_uses() -> None:
-    # a fresh process, so that no earlier test's kernels hide a missing one: a kernel first met
-    # inside plan() loads there, or compiles there on a machine without numba's cache
-    code = (
-        "import numpy as np\n"
-        "from numba.core.dispatcher import Dispatcher\n"
-        "import planners\n"
-        "from agri_gym import DroneSpec, _geometry_kernels as kern, score_tour\n"
+    loaded = kernels_loaded_by(
+        ("agri_gym._geometry_kernels",),
+        "import numpy as np\nimport planners\nfrom agri_gym import DroneSpec, score_tour\n"
         "from agri_gym.generators import realistic_field\n"
-        "planners.make('greedy')\n"
-        "kernels = [getattr(kern, n) for n in dir(kern)\n"
-        "           if isinstance(getattr(kern, n), Dispatcher)]\n"
-        "before = [len(k.signatures) for k in kernels]\n"
+        "planner = planners.make('greedy')\n"
         "field = realistic_field(np.random.default_rng(3), 12, 12)\n"
-        "field = field.with_drone(DroneSpec(motion='stop-and-turn'))  # its detours' corners\n"
-        "plan = planners.make('greedy').plan(field, seed=0, time_limit_s=1.0)\n"
-        "assert score_tour(field, plan.tour).valid\n"
-        "print([k.__name__ for k, b in zip(kernels, before) if len(k.signatures) != b])\n"
+        "field = field.with_drone(DroneSpec(motion='stop-and-turn'))  # its detours' corners",
+        "plan = planner.plan(field, seed=0, time_limit_s=1.0)\n"
+        "assert score_tour(field, plan.tour).valid",
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300
-    )
-    assert out.stdout.strip() == "[]", out.stdout
+    assert loaded == []
