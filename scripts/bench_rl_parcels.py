@@ -1,6 +1,6 @@
 """rl on real parcels under the physics, at several ``kick_share`` values side by side.
 
-Each parcel of ``--only`` (``../shared/parcels``, any folder) is read by
+Each parcel of ``--only`` (``../shared/parcels``, by its index's name) is read by
 ``agri_gym.geo.read_field`` at the first cell width of ``--widths`` that gives at most
 ``--max-targets`` targets, flown stop-and-turn at 6 m/s with a tank that holds a third of its
 dose and 90 s turnarounds, and planned by ``planners.make("rl", kick_share=S)`` for every
@@ -25,10 +25,12 @@ from pathlib import Path
 # this checkout's packages, not an installed copy (a script's own folder is first on the path)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import planners
 from agri_gym import DroneSpec, score_tour
 from agri_gym.geo import read_field
 from agri_gym.public_data import find_dataset
 from planners.bench.io import emit_row, search_fields
+from planners.bench.parcels import load_parcels
 
 
 def main() -> int:
@@ -45,9 +47,7 @@ def main() -> int:
     if root is None:
         print("no ../shared/parcels here: nothing to run")
         return 0
-    files = {p.stem: p for p in root.rglob("*.geojson")}
-    import planners  # after the arguments: the rl extra loads torch
-
+    files = {p.name: p.path for p in load_parcels(root)}
     shares = args.kick_share or [0.0, 0.5]
     results: dict[str, dict[float, float]] = {}
     for name in args.only.split(","):
